@@ -40,7 +40,8 @@ def measured_wrench(samples: dict, meta: dict) -> np.ndarray:
 
 
 def cycle_slices(samples: dict, n_per_cycle: int) -> list[tuple[int, np.ndarray]]:
-    """``[(cycle, row indices)]`` of every *complete* run cycle in the samples."""
+    """``[(cycle, row indices)]`` of every run cycle in the samples with at least 95 % of its
+    samples (missed deadlines skip a few; a cycle cut short by a stop is left out)."""
     if "cycle" not in samples:
         return []
     seg = samples["segment"]
@@ -48,7 +49,7 @@ def cycle_slices(samples: dict, n_per_cycle: int) -> list[tuple[int, np.ndarray]
     out = []
     for c in np.unique(cyc[(seg == 1) & np.isfinite(cyc)]):
         idx = np.flatnonzero((seg == 1) & (cyc == c))
-        if idx.size == n_per_cycle:
+        if idx.size >= 0.95 * n_per_cycle:  # a few samples skipped by missed deadlines
             out.append((int(c), idx))
     return out
 

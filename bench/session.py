@@ -333,7 +333,22 @@ def plan_session(
 
 
 class CycleMonitor:
-    """``on_tick`` of a session: per-cycle wrench nrmse (live line), learning hand-off."""
+    """``on_tick`` of a session: per-cycle wrench nrmse (live line), learning hand-off.
+
+    A cycle is evaluated when its last sample has been streamed, or, if the loop skipped that
+    sample (a missed deadline in real time), at the first tick of what follows it. Samples the
+    loop skipped are filled by periodic linear interpolation of the load cell over the cycle
+    (their number is ``missing_samples``). A cycle with more than :data:`MAX_MISSING` of its
+    samples missing, or a gap longer than :data:`MAX_GAP`, reports no nrmse (``None``) and is not
+    learnt from; a cycle cut short by a stop or Ctrl-C is not reported.
+    """
+
+    #: Largest fraction of a cycle's samples that may be missing for it to be evaluated.
+    MAX_MISSING = 0.05
+    #: Longest run of missing samples, as a fraction of the shortest period evaluated (the
+    #: ``EVAL_HARMONICS``-th harmonic): a gap of a quarter of it interpolates linearly to a few
+    #: per cent of that harmonic's amplitude, and the harmonics that high are tiny.
+    MAX_GAP = 0.25
 
     def __init__(self, plan: SessionPlan, live: Callable[[str], None] | None, learner=None):
         self.plan = plan
@@ -343,9 +358,12 @@ class CycleMonitor:
         self.history: list[dict] = []
         self._lc = None
         self._lat: list[float] = []
+        self._pending: tuple[int, Setpoints] | None = None  # (cycle, block) being filled
+        self._last_index = -1
 
     def __call__(self, tick):
         if tick.segment != RUN:
+            self.finish()
             return None
         if self._lc is None:
             self._lc = tick.col["lc_Fx"]
@@ -353,43 +371,101 @@ class CycleMonitor:
             self._late = tick.col["lateness_us"]
         i = tick.index
         row = tick.row
+        cycle = int(row[self._cyc])
+        if self._pending is not None and (self._pending[0] != cycle or i <= self._last_index):
+            self.finish()  # the previous cycle's last samples were skipped
+        self._pending = (cycle, tick.block)
+        self._last_index = i
         self.buf[i] = row[self._lc : self._lc + 6]
         self._lat.append(row[self._late])
         if i == self.plan.n - 1:
-            self._end_of_cycle(int(row[self._cyc]), tick.block)
+            self.finish()
         return None
 
-    def _end_of_cycle(self, cycle: int, block: Setpoints):
+    def finish(self) -> None:
+        """Evaluate the cycle being filled, if any (at its end, or the first tick after it)."""
+        if self._pending is None:
+            return
+        cycle, block = self._pending
+        self._pending = None
+        last = self._last_index
+        self._last_index = -1
+        self._end_of_cycle(cycle, block, last)
+
+    def _end_of_cycle(self, cycle: int, block: Setpoints, last: int):
         plan = self.plan
+        n = plan.n
         W_raw = correct_load_cell(self.buf, plan.model)
-        W = band_limit(W_raw, EVAL_HARMONICS) if np.all(np.isfinite(W_raw)) else W_raw
+        have = np.all(np.isfinite(W_raw), axis=1)
+        missing = int(n - have.sum())
+        lat = np.asarray(self._lat)
+        self._lat = []
+        self.buf[:] = np.nan
+        max_gap = max(1, int(self.MAX_GAP * n / EVAL_HARMONICS))
+        if n - 1 - last > max_gap:
+            return  # cut short (Ctrl-C, a fault), not a skipped sample: nothing to report
+        entry = {
+            "cycle": cycle,
+            "missing_samples": missing,
+            "lateness_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
+        }
+        keys = ("nrmse_reference", "nrmse_model", "nrmse_reference_raw", "nrmse_model_raw")
+        if missing > self.MAX_MISSING * n or _longest_circular_run(~have) > max_gap:
+            entry.update(dict.fromkeys(keys))
+            self.history.append(entry)
+            if self.live is not None:
+                self.live(
+                    f"cycle {cycle + 1}/{plan.cycles}  {missing} of {n} samples missed: "
+                    f"not evaluated"
+                )
+            return
+        if missing:
+            # periodic linear interpolation over the skipped samples
+            k = np.arange(n)
+            for c in range(6):
+                W_raw[~have, c] = np.interp(k[~have], k[have], W_raw[have, c], period=n)
+        W = band_limit(W_raw, EVAL_HARMONICS)
         ref = np.column_stack([block.extra[c] for c in REF_COLS])
         pred = np.column_stack([block.extra[c] for c in PRED_COLS])
         e_ref, e_mod = nrmse(W, ref), nrmse(W, pred)
-        lat = np.asarray(self._lat)
 
         def named(v):
             return dict(zip(WRENCH_NAMES, np.asarray(v).tolist(), strict=True))
 
-        entry = {
-            "cycle": cycle,
-            "nrmse_reference": named(e_ref),
-            "nrmse_model": named(e_mod),
-            "nrmse_reference_raw": named(nrmse(W_raw, ref)),
-            "nrmse_model_raw": named(nrmse(W_raw, pred)),
-            "lateness_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
-        }
+        entry.update(
+            {
+                "nrmse_reference": named(e_ref),
+                "nrmse_model": named(e_mod),
+                # raw: the measured samples only (no band limit, no interpolation)
+                "nrmse_reference_raw": named(nrmse(W_raw[have], ref[have])),
+                "nrmse_model_raw": named(nrmse(W_raw[have], pred[have])),
+            }
+        )
         self.history.append(entry)
-        self._lat = []
         if self.learner is not None:
             self.learner.submit(cycle, W, block)
         if self.live is not None:
             parts = " ".join(f"{c} {v:.3f}" for c, v in zip(WRENCH_NAMES, e_ref, strict=True))
+            gaps = f"  ({missing} samples missed)" if missing else ""
             self.live(
                 f"cycle {cycle + 1}/{plan.cycles}  nrmse vs reference: {parts}  "
-                f"late p99 {entry['lateness_p99_us']:.0f} µs"
+                f"late p99 {entry['lateness_p99_us']:.0f} µs{gaps}"
             )
-        self.buf[:] = np.nan
+
+    @property
+    def evaluated(self) -> list[dict]:
+        """The cycles with an nrmse (enough samples)."""
+        return [h for h in self.history if h["nrmse_reference"] is not None]
+
+
+def _longest_circular_run(mask: np.ndarray) -> int:
+    """Longest run of True in ``mask``, wrapping around (a periodic cycle)."""
+    if mask.all():
+        return int(mask.size)
+    m = np.concatenate([mask, mask])
+    edges = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return int(min((ends - starts).max(initial=0), mask.size))
 
 
 def run_session(
@@ -515,7 +591,8 @@ def build_summary(
     learner,
 ) -> dict:
     hist = monitor.history
-    last = hist[-1] if hist else None
+    evaluated = monitor.evaluated
+    last = evaluated[-1] if evaluated else None
     bus = dict(record.bus_load)
     bus.update(predicted=plan.bus["predicted"], feedforward=plan.bus["feedforward"])
     s = {
@@ -532,6 +609,7 @@ def build_summary(
         "model_nrmse_raw": last["nrmse_model_raw"] if last else None,
         "eval_harmonics": EVAL_HARMONICS,
         "cycles_completed": len(hist),
+        "cycles_evaluated": len(evaluated),
         "cycles": plan.cycles,
         "per_cycle": hist,
         "faults": [f.to_dict() for f in record.faults],

@@ -213,3 +213,74 @@ def test_preflight_refuses_a_gait_outside_the_joint_range(config, truth):
         r"exceeds the range",
     ):
         session.plan_session(config, truth, "truth", mannequin="standard", period=PERIOD, cycles=1)
+
+
+class _StallingClock(SimClock):
+    """Simulated time in which the host process can stall: the next ``sleep_until`` returns
+    ``stall`` s late (as a descheduled process would), while the rig runs on."""
+
+    def __init__(self):
+        super().__init__()
+        self.stall = 0.0
+
+    def sleep_until(self, t):
+        stall, self.stall = self.stall, 0.0
+        super().sleep_until(t + stall)
+
+
+def test_missed_deadlines_leave_gaps_that_the_cycle_nrmse_tolerates(plan, truth, monkeypatch):
+    # Cycle 3 (0-based 2) loses its last sample, cycle 6 two in its middle: every cycle is still
+    # reported and evaluated. A held setpoint then a jump of 2-3 samples is a real disturbance of
+    # the motion (the firmware holds the last target): the cycle after each stall is off the
+    # model's prediction for the planned motion, and every other cycle is as good as ever.
+    clock = _StallingClock()
+    stalls = {(2, plan.n - 2): 1.5 / RATE, (5, plan.n // 2): 2.5 / RATE}
+    real = session.CycleMonitor.__call__
+
+    def stalling(self, tick):
+        if tick.segment == RUN:
+            clock.stall = stalls.pop((int(tick.get("cycle")), tick.index), 0.0)
+        return real(self, tick)
+
+    monkeypatch.setattr(session.CycleMonitor, "__call__", stalling)
+    s = session.run_session(plan, clock, None, truth=truth, figures=False)
+    assert s["exit"] == "ok", s["reason"]
+    assert s["missed_deadlines"] == 3 and not stalls
+    assert s["cycles_completed"] == s["cycles_evaluated"] == 10
+    missing = {e["cycle"]: e["missing_samples"] for e in s["per_cycle"]}
+    assert missing == {c: {2: 1, 5: 2}.get(c, 0) for c in range(10)}
+    for e in s["per_cycle"]:
+        worst = max(e["nrmse_model"].values())
+        assert np.isfinite(worst)
+        if e["cycle"] not in (3, 5):  # the disturbed ones: after each stall
+            assert worst <= 0.05, e
+    assert max(s["model_nrmse"].values()) <= 0.05  # the summary's last full cycle
+
+
+def test_cycle_nrmse_interpolates_gaps_in_the_measurement(plan, ten_cycles):
+    # The same measured cycle with and without isolated missing samples (up to the longest gap
+    # allowed): the interpolated, band-limited nrmse moves by < 2e-3, i.e. 0.2 % of each
+    # component's standard deviation (the residual itself is ~2e-2: drive ripple and lag).
+    d, s, _ = ten_cycles
+    samples = read_samples(d)
+    idx = np.flatnonzero((samples["segment"] == RUN) & (samples["cycle"] == 9))
+    block = plan.cycle_block(9)
+    W = np.column_stack([samples[f"lc_{c}"][idx] for c in ("Fx", "Fy", "Fz", "Mx", "My", "Mz")])
+
+    def evaluate(gaps):
+        mon = session.CycleMonitor(plan, live=None)
+        mon.buf[:] = W
+        mon.buf[gaps] = np.nan
+        mon._pending, mon._last_index = (9, block), plan.n - 1
+        mon.finish()
+        return mon.history[0]
+
+    full = evaluate([])
+    assert full["nrmse_model"] == pytest.approx(s["per_cycle"][9]["nrmse_model"], abs=1e-12)
+    gappy = evaluate([0, 37, 38, 101, 150, 151, plan.n - 1])
+    assert gappy["missing_samples"] == 7
+    for c, v in gappy["nrmse_model"].items():
+        assert abs(v - full["nrmse_model"][c]) < 2e-3, (c, v, full["nrmse_model"][c])
+    # 20 samples in a row (10 % of the cycle): no honest interpolation, no nrmse
+    too_many = evaluate(list(range(10, 30)))
+    assert too_many["missing_samples"] == 20 and too_many["nrmse_reference"] is None
