@@ -9,8 +9,9 @@ example in ``examples/rig.toml``)::
     [can]        interface, channel, bitrate, data_bitrate (CAN FD), budget (max bus load, 0..1),
                  feedforward ("auto" or ["velocity", "force"]), feedback_rate (Hz)
     [load_cell]  url (pyserial URL), baud
-    [safety]     feedback_timeout (s), max_sequence_gap (frames), watchdog (s),
-                 load_cell_timeout (s), stop_periods (control periods to reach a safe stop)
+    [safety]     feedback_timeout (s), max_sequence_gap (frames), sequence_window (s),
+                 watchdog (s), load_cell_timeout (s), stop_periods (control periods to reach a
+                 safe stop)
     [joints.<name>]  node_id, position = [lower, upper], velocity, acceleration, force,
                      tracking_error (all SI: rad or m, /s, /s², N·m or N)
     [servo]      (optional) bandwidth = [Hz per joint], damping, delay (s), compensate: the
@@ -71,7 +72,9 @@ class SafetyConfig:
     """Fault thresholds of the host loop (the firmware's own watchdog is ``watchdog``)."""
 
     feedback_timeout: float = 0.005
+    #: Most feedback frames that may be lost (sequence gaps) within ``sequence_window`` seconds.
     max_sequence_gap: int = 3
+    sequence_window: float = 0.1
     watchdog: float = 0.02
     load_cell_timeout: float = 0.005
     stop_periods: int = 2
@@ -288,6 +291,9 @@ def parse_rig_config(data: Mapping[str, Any], source: str = "rig config") -> Rig
             safety, "safety.feedback_timeout", 0.005, lo=0.0, hi=1.0, open_lo=True
         ),
         max_sequence_gap=ctx.integer(safety, "safety.max_sequence_gap", 3, lo=0, hi=1000),
+        sequence_window=ctx.number(
+            safety, "safety.sequence_window", 0.1, lo=0.0, hi=60.0, open_lo=True
+        ),
         watchdog=ctx.number(safety, "safety.watchdog", 0.02, lo=0.0, hi=10.0, open_lo=True),
         load_cell_timeout=ctx.number(
             safety, "safety.load_cell_timeout", 0.005, lo=0.0, hi=10.0, open_lo=True

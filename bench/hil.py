@@ -13,8 +13,9 @@ Lifecycle (ros2_control style)::
 * **Per tick**: read actuator feedback and the load cell, check every fault condition, send the
   tick's setpoint (position, velocity, feedforward force) to all axes, append one row to the log.
 * **Faults** (→ e-stop at once, the reason recorded, exit ≠ "ok"): feedback of an axis older than
-  ``safety.feedback_timeout`` (``stale_feedback``; none at all: ``missing_feedback``), a sequence
-  gap above ``safety.max_sequence_gap`` frames (``sequence_gap``), an actuator fault frame
+  ``safety.feedback_timeout`` (``stale_feedback``; none at all: ``missing_feedback``), more than
+  ``safety.max_sequence_gap`` feedback frames lost (gaps in their sequence counters) within the
+  last ``safety.sequence_window`` seconds (``sequence_gap``), an actuator fault frame
   (``actuator_fault``), no valid load-cell frame for ``safety.load_cell_timeout``
   (``load_cell_silent``), ``|q_meas − q_cmd|`` above a joint's ``tracking_error``
   (``tracking_error``), a send that fails (``send_failed``). Detection happens on the first tick
@@ -37,6 +38,7 @@ the current one streams, for iterative learning).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import gc
@@ -229,10 +231,11 @@ class RigIO:
     :class:`firmware_iface.actuator_bus.ActuatorBus` and
     :class:`firmware_iface.loadcell.LoadCell` APIs).
 
-    ``read(now)`` → fills ``q, qd, force, age (n,)``, ``new_gap`` (largest sequence gap seen since
-    the last read), ``faults`` (list of (axis, code, name)), ``wrench (6,)`` and ``lc_age``
-    (seconds since the last valid load-cell frame); ``write(q, qd, force)``; ``estop()``;
-    ``enable()``; ``disable()``; ``frames`` and ``bits`` on the bus so far (measured bus load).
+    ``read(now)`` → fills ``q, qd, force, age (n,)``, ``new_gap`` (feedback frames lost since the
+    last read, from the sequence counters), ``faults`` (list of (axis, code, name)),
+    ``wrench (6,)`` and ``lc_age`` (seconds since the last valid load-cell frame);
+    ``write(q, qd, force)``; ``estop()``; ``enable()``; ``disable()``; ``frames`` and ``bits``
+    on the bus so far (measured bus load).
     """
 
     def __init__(self, actuators, load_cell, n: int, clock, tap: Callable | None = None):
@@ -524,6 +527,10 @@ def run_blocks(
     fb_timeout = cfg.safety.feedback_timeout
     lc_timeout = cfg.safety.load_cell_timeout
     max_gap = cfg.safety.max_sequence_gap
+    # (time, frames lost) of the reads that found gaps in the last sequence_window
+    gap_window = cfg.safety.sequence_window
+    gap_events: collections.deque[tuple[float, int]] = collections.deque()
+    lost_in_window = 0
     row = np.zeros(len(columns))
     extra_idx = [(name, col[name]) for name in extra_names]
     i_q, i_m = col[f"{cfg.joint_names[0]}_cmd"], col[f"{cfg.joint_names[0]}_meas"]
@@ -618,6 +625,11 @@ def run_blocks(
 
                 # -- sense
                 io.read(now)
+                if io.new_gap:
+                    gap_events.append((now, io.new_gap))
+                    lost_in_window += io.new_gap
+                while gap_events and gap_events[0][0] <= now - gap_window:
+                    lost_in_window -= gap_events.popleft()[1]
                 bad = None
                 if io.faults:
                     axis, code, name = io.faults[0]
@@ -635,10 +647,12 @@ def run_blocks(
                         f"{io.lc_age * 1e3:.1f} ms (limit {lc_timeout * 1e3:g} ms)",
                         None,
                     )
-                elif io.new_gap > max_gap:
+                elif lost_in_window > max_gap:
                     bad = (
                         "sequence_gap",
-                        f"{io.new_gap} consecutive frames lost (limit {max_gap})",
+                        f"{lost_in_window} feedback frames lost in the last "
+                        f"{gap_window * 1e3:g} ms (limit {max_gap}); check the CAN bus "
+                        f"(termination, cabling, bus load)",
                         None,
                     )
                 else:

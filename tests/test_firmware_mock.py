@@ -6,6 +6,7 @@ plant's jitted step is compiled once per process (``make_step`` is cached) and s
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -329,6 +330,23 @@ def test_drop_setpoints_shows_as_sequence_gaps(make):
     assert status[-1].seq_gaps == rig.firmware.counters["seq_gaps"]  # carried in the bytes
     assert dropped - 6 <= status[-1].seq_gaps <= dropped
     assert host.states() == [AxisState.ENABLED] * 4
+
+
+def test_drop_feedback_shows_as_gaps_in_the_feedback_sequence(make):
+    rig, host, _ = make(faults=Faults(drop_feedback=0.2), seed=3)
+    host.step(300)
+    fbs = host.feedback()
+    lost = 0
+    for first_axis in (0, 2):  # each axis pair has its own sequence counter
+        seq = [f.seq for f in fbs if f.first_axis == first_axis]
+        lost += sum((b - a) % (proto.SEQ_MASK + 1) - 1 for a, b in itertools.pairwise(seq))
+    dropped = rig.counters["feedback_dropped"]
+    assert 0.1 * (len(fbs) + dropped) < dropped < 0.3 * (len(fbs) + dropped)
+    # every lost frame is a gap in its pair's counter (but the lost ones before the first frame
+    # received and after the last: a gap is seen only when the next frame arrives)
+    assert dropped - 8 <= lost <= dropped
+    with pytest.raises(ValueError, match="drop_feedback"):
+        Faults(drop_feedback=1.5).validate()
 
 
 def test_drop_all_setpoints_trips_watchdog(make):

@@ -57,6 +57,7 @@ def test_example_file_round_trips():
         (lambda d: d["servo"].update(bandwidth=[10, 20]), "servo.bandwidth"),
         (lambda d: d.pop("joints"), "missing [joints"),
         (lambda d: d["safety"].update(max_sequence_gap=1.5), "safety.max_sequence_gap"),
+        (lambda d: d["safety"].update(sequence_window=0), "safety.sequence_window"),
     ],
 )
 def test_invalid_configs_give_one_line_naming_the_key(edit, needle):

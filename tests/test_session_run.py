@@ -129,6 +129,8 @@ T_FAULT = 0.3  # s: during the ramp in (well after enabling)
 FAULTS = {
     "actuator_fault": lambda rig: rig.mock.raise_actuator_fault(1),
     "stale_feedback": lambda rig: setattr(rig.mock.faults, "silence_axis", 2),
+    # a flaky bus: half the feedback frames lost, feedback still arriving every tick or two
+    "sequence_gap": lambda rig: setattr(rig.mock.faults, "drop_feedback", 0.5),
     "load_cell_silent": lambda rig: setattr(rig.mock.faults, "load_cell_disconnected", True),
     "send_failed": lambda rig: rig.mock.set_bus_off(True),
 }

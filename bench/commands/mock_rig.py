@@ -88,6 +88,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="fraction of setpoint frames lost before the firmware",
     )
     f.add_argument(
+        "--drop-feedback",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="fraction of feedback frames lost on the way to the host",
+    )
+    f.add_argument(
         "--delay",
         type=float,
         default=0.0,
@@ -158,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--actuator-fault {axis}@...: axes are 1..4")
     faults = Faults(
         drop_setpoints=args.drop_setpoints,
+        drop_feedback=args.drop_feedback,
         delay_s=args.delay * 1e-3,
         silence_axis=None if args.silence_axis is None else args.silence_axis - 1,
         corrupt_load_cell=args.corrupt_load_cell,

@@ -4,6 +4,8 @@ Each one has an effect the host can observe through the bytes it receives (docs/
 
 * ``drop_setpoints``: fraction of SETPOINT / SETPOINT_VEL / SETPOINT_FORCE frames lost before the
   firmware (the firmware's sequence check counts the gaps; all of them lost → watchdog fault).
+* ``drop_feedback``: fraction of the feedback frames (FEEDBACK_12/34, both pages) lost on the way
+  to the host (a flaky bus; the host sees gaps in their sequence counters).
 * ``delay_s``: extra latency of every frame on the wire, both directions.
 * ``silence_axis``: 0-based axis whose feedback stops (the feedback frames that carry it are not
   sent: the layout packs axes in pairs, so its partner goes silent too; RIG_STATUS continues).
@@ -24,6 +26,7 @@ import dataclasses
 @dataclasses.dataclass
 class Faults:
     drop_setpoints: float = 0.0
+    drop_feedback: float = 0.0
     delay_s: float = 0.0
     silence_axis: int | None = None
     corrupt_load_cell: float = 0.0
@@ -31,7 +34,7 @@ class Faults:
     bus_off: bool = False
 
     def validate(self) -> None:
-        for k in ("drop_setpoints", "corrupt_load_cell"):
+        for k in ("drop_setpoints", "drop_feedback", "corrupt_load_cell"):
             v = getattr(self, k)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"fault injection: {k} = {v} must be a fraction in [0, 1]")

@@ -48,6 +48,7 @@ _FEEDBACK_OF_AXIS = {
     2: frozenset((0x181, 0x183)),
     3: frozenset((0x181, 0x183)),
 }
+_FEEDBACK_IDS = frozenset((0x180, 0x181, 0x182, 0x183))
 _ids = itertools.count(1)
 
 
@@ -255,6 +256,7 @@ class MockRig:
         self.counters = {
             "setpoints_dropped": 0,
             "feedback_silenced": 0,
+            "feedback_dropped": 0,
             "load_cell_frames": 0,
             "load_cell_bytes_corrupted": 0,
             "rig_frames_refused": 0,
@@ -366,6 +368,13 @@ class MockRig:
             and msg.arbitration_id in _FEEDBACK_OF_AXIS[self.faults.silence_axis]
         ):
             self.counters["feedback_silenced"] += 1
+            return
+        if (
+            self.faults.drop_feedback > 0
+            and msg.arbitration_id in _FEEDBACK_IDS
+            and self.rng.random() < self.faults.drop_feedback
+        ):
+            self.counters["feedback_dropped"] += 1
             return
         if not self.wire.submit(RIG, msg, t):
             self.counters["rig_frames_refused"] += 1
