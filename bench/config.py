@@ -5,7 +5,7 @@ the mock rig (python-can ``virtual`` bus, load cell on an in-process serial endp
 joint limits, eqs. 38–41). Any other value is a TOML file (schema in ``docs/rig_config.md``,
 example in ``examples/rig.toml``)::
 
-    [rig]        name, control_rate (Hz), mechanism (nominal model), ramp_cycles
+    [rig]        name, control_rate (Hz), mechanism (nominal model), ramp_cycles, busy_wait
     [can]        interface, channel, bitrate, data_bitrate (CAN FD), budget (max bus load, 0..1),
                  feedforward ("auto" or ["velocity", "force"]), feedback_rate (Hz)
     [load_cell]  url (pyserial URL), baud
@@ -131,6 +131,9 @@ class RigConfig:
     joints: tuple[JointConfig, ...]
     mechanism: str = "rppp"
     ramp_cycles: float = 1.0
+    #: The real-time loop waits for its deadlines spinning on its core instead of sleeping in
+    #: the OS (firmware_iface.clock.WallClock: far fewer missed deadlines on a VM).
+    busy_wait: bool = True
     servo: ServoConfig = ServoConfig()
     mock: MockConfig | None = None
     source: str = "built-in"
@@ -162,6 +165,7 @@ class RigConfig:
                 "control_rate": self.control_rate,
                 "mechanism": self.mechanism,
                 "ramp_cycles": self.ramp_cycles,
+                "busy_wait": self.busy_wait,
             },
             "can": {
                 k: (list(v) if isinstance(v, tuple) else v)
@@ -254,7 +258,7 @@ def parse_rig_config(data: Mapping[str, Any], source: str = "rig config") -> Rig
     _known(data, _SECTIONS, source, "")
     sec = {k: _table(data, k, source) for k in _SECTIONS if k != "joints"}
     rig, can, lc, safety = sec["rig"], sec["can"], sec["load_cell"], sec["safety"]
-    _known(rig, ("name", "control_rate", "mechanism", "ramp_cycles"), source, "rig.")
+    _known(rig, ("name", "control_rate", "mechanism", "ramp_cycles", "busy_wait"), source, "rig.")
     _known(
         can,
         (
@@ -368,6 +372,7 @@ def parse_rig_config(data: Mapping[str, Any], source: str = "rig config") -> Rig
         joints=joints,
         mechanism=ctx.string(rig, "rig.mechanism", "rppp"),
         ramp_cycles=ctx.number(rig, "rig.ramp_cycles", 1.0, lo=0.25, hi=20.0),
+        busy_wait=ctx.boolean(rig, "rig.busy_wait", True),
         servo=servo_cfg,
         mock=mock_cfg,
         source=source,

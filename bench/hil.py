@@ -304,6 +304,19 @@ def connect(
     )
 
 
+def realtime_clock(config: RigConfig):
+    """The wall clock a real-time run of ``config`` streams on: a
+    :class:`~firmware_iface.clock.CooperativeClock` for the in-process mock rig (its cycles run
+    inside the loop's waits, no thread fighting the loop for the interpreter), a
+    :class:`~firmware_iface.clock.WallClock` for hardware; both busy-wait if ``[rig] busy_wait``.
+    """
+    from firmware_iface.clock import CooperativeClock, WallClock
+
+    if config.mock is not None and config.mock.in_process:
+        return CooperativeClock(busy=config.busy_wait)
+    return WallClock(busy=config.busy_wait)
+
+
 # ------------------------------------------------------------------------------- the loop
 
 

@@ -12,16 +12,24 @@ Directory layout (``DIR``)::
     summary.json    exit, ticks, rate, missed_deadlines, lateness_us, bus_load, wrench_nrmse,
                     faults, ... (see bench.session)
 
-The control loop only copies a row into a preallocated buffer and puts CAN frames on a queue; a
-writer thread formats and writes both, so disk latency never delays a deadline.
+The control loop only copies a row into a preallocated buffer and packs each CAN frame into a
+byte buffer; at >= 20 Hz both go down a pipe to a **writer process** (``python -m bench.runlog``)
+that formats and writes them. A process, not a thread: formatting ASC text in a thread held the
+interpreter lock against the 1 kHz loop (up to a switch interval each time the loop wanted it
+back) and was the largest remaining cause of missed deadlines (docs/session.md). A crash of the
+session process loses nothing the writer has received: it sees the end of its input and writes
+everything out.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
-import queue
+import os
+import struct
+import subprocess
 import sys
-import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -58,11 +66,29 @@ def write_json(path: Path, data: Mapping) -> None:
     tmp.replace(path)
 
 
+#: One CAN frame on the pipe to the writer: timestamp, id, flags (:data:`_FLAG_BITS`), length,
+#: then ``length`` data bytes.
+_FRAME = struct.Struct("<dIBB")
+_FLAG_BITS = (
+    "is_rx",
+    "is_extended_id",
+    "is_remote_frame",
+    "is_error_frame",
+    "is_fd",
+    "bitrate_switch",
+)
+#: One batch on the pipe: kind (b"R" rows, b"C" CAN frames, b"F" flush), payload length.
+_BATCH = struct.Struct("<cI")
+_PIPE_BYTES = 1 << 20  # Linux's default ceiling for F_SETPIPE_SZ: ~1 s of a 1 kHz session
+_F_SETPIPE_SZ = 1031
+
+
 class RunLog:
     """Incremental writer for one run (see the module docstring).
 
     ``columns``: names of the per-tick row; ``flush_rows``: rows per flush (choose ``rate/20``).
-    Thread-safety: :meth:`add_row` and :meth:`can_message` are called from the control loop only.
+    :meth:`add_row` and :meth:`can_message` are called from the control loop only, and never
+    block: if the writer falls behind, batches wait in memory for the next flush.
     """
 
     def __init__(
@@ -74,8 +100,6 @@ class RunLog:
         can_format: str = "asc",
         meta: Mapping | None = None,
     ):
-        import can
-
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
@@ -85,28 +109,30 @@ class RunLog:
         self._n = 0
         self.rows = 0
         self.can_frames = 0
+        if can_format not in ("asc", "blf", "log", "trc"):
+            raise ValueError(f"CAN log format '{can_format}' not supported: use asc, blf, log, trc")
         write_json(
             self.dir / SAMPLES_META, {"columns": self.columns, "dtype": "<f8", "meta": self.meta}
         )
         for stale in (SAMPLES_CSV, SUMMARY, CAN_META):
             (self.dir / stale).unlink(missing_ok=True)
-        self._bin = open(self.dir / SAMPLES_BIN, "wb")
-        if can_format not in ("asc", "blf", "log", "trc"):
-            raise ValueError(f"CAN log format '{can_format}' not supported: use asc, blf, log, trc")
+        (self.dir / SAMPLES_BIN).write_bytes(b"")  # the writer appends to it
         self.can_path = self.dir / f"can.{can_format}"
-        self._can = can.Logger(str(self.can_path))
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._cans: list = []
-        self._error: BaseException | None = None
+        self._cans = bytearray()
+        self._pending = bytearray()  # batches the pipe did not take yet
+        self._error: str | None = None
         self._closed = False
-        self._thread = threading.Thread(target=self._writer, name="runlog-writer", daemon=True)
-        # A short GIL switch interval keeps the writer thread from holding the control loop for
-        # the default 5 ms; 0.5 ms is far below a 1 kHz period's slack.
-        self._old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(min(self._old_switch, 0.0005))
-        self._thread.start()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "bench.runlog", str(self.dir), self.can_path.name],
+            stdin=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        self._fd = self._proc.stdin.fileno()
+        with contextlib.suppress(OSError):  # a smaller pipe only means more waiting in memory
+            fcntl.fcntl(self._fd, _F_SETPIPE_SZ, _PIPE_BYTES)
+        os.set_blocking(self._fd, False)
 
-    # -- control-loop side (cheap) ------------------------------------------------------------
+    # -- control-loop side (cheap, never blocks) ----------------------------------------------
     def add_row(self, row: np.ndarray) -> None:
         self._buf[self._n] = row
         self._n += 1
@@ -114,70 +140,116 @@ class RunLog:
             self.flush()
 
     def can_message(self, msg) -> None:
-        # batched, handed over with the rows (>= 20 Hz): one writer wake-up per flush instead
-        # of one per frame (3 frames a tick at 1 kHz), each a GIL hand-off against the loop
-        self._cans.append(msg)
+        data = msg.data
+        flags = (
+            msg.is_rx
+            | msg.is_extended_id << 1
+            | msg.is_remote_frame << 2
+            | msg.is_error_frame << 3
+            | msg.is_fd << 4
+            | msg.bitrate_switch << 5
+        )
+        self._cans += _FRAME.pack(msg.timestamp, msg.arbitration_id, flags, len(data))
+        self._cans += data
+        self.can_frames += 1
 
     def flush(self) -> None:
-        """Hand the buffered rows and CAN frames to the writer thread."""
+        """Hand the buffered CAN frames and rows to the writer (then ask it to flush to disk)."""
+        out = self._pending
         if self._cans:
-            self._q.put(("can", self._cans))
-            self._cans = []
+            out += _BATCH.pack(b"C", len(self._cans))
+            out += self._cans
+            self._cans = bytearray()
         if self._n:
-            self._q.put(("rows", self._buf[: self._n].copy()))
+            rows = np.ascontiguousarray(self._buf[: self._n], dtype="<f8").tobytes()
+            out += _BATCH.pack(b"R", len(rows))
+            out += rows
             self.rows += self._n
             self._n = 0
-        self._q.put(("flush", None))
+        out += _BATCH.pack(b"F", 0)
+        self._send()
 
-    # -- writer thread ------------------------------------------------------------------------
-    def _writer(self) -> None:
-        try:
-            while True:
-                kind, item = self._q.get()
-                if kind == "can":
-                    for msg in item:
-                        if self.can_frames == 0:
-                            # The ASC header's start time loses its milliseconds (python-can 4.6
-                            # writes "00:00:00.1" for 1 ms), so keep the first frame's time apart.
-                            write_json(
-                                self.dir / CAN_META,
-                                {"t0": float(msg.timestamp), "file": self.can_path.name},
-                            )
-                        self._can.on_message_received(msg)
-                        self.can_frames += 1
-                elif kind == "rows":
-                    self._bin.write(np.ascontiguousarray(item, dtype="<f8").tobytes())
-                elif kind == "flush":
-                    self._bin.flush()
-                    f = getattr(self._can, "file", None)
-                    if f is not None and hasattr(f, "flush") and self.can_path.suffix != ".blf":
-                        f.flush()
-                elif kind == "stop":
-                    return
-        except BaseException as exc:  # surfaced by close()
-            self._error = exc
+    def _send(self) -> None:
+        while self._pending and self._error is None:
+            try:
+                n = os.write(self._fd, self._pending)
+            except BlockingIOError:
+                return  # the pipe is full: the rest waits for the next flush
+            except OSError as exc:  # the writer died (disk full, killed): said at close()
+                self._error = f"writer process gone ({exc.strerror})"
+                return
+            del self._pending[:n]
 
     # -- end of run ---------------------------------------------------------------------------
     def close(self, summary: Mapping | None = None, *, csv: bool = True) -> None:
-        """Flush everything, stop the writer, write samples.csv and summary.json."""
+        """Flush everything, wait for the writer, write samples.csv and summary.json."""
         if self._closed:
             return
         self._closed = True
         self.flush()
-        self._q.put(("stop", None))
-        self._thread.join(timeout=30)
-        sys.setswitchinterval(self._old_switch)
-        self._bin.close()
+        os.set_blocking(self._fd, True)
+        self._send()
+        with contextlib.suppress(OSError):
+            self._proc.stdin.close()
         try:
-            self._can.stop()
-        except Exception:  # a half-written frame must not hide the summary
-            pass
+            self._proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        err = self._proc.stderr.read()
+        self._proc.stderr.close()
+        if self._proc.returncode != 0 and self._error is None:
+            lines = (err or b"").decode(errors="replace").strip().splitlines()
+            self._error = lines[-1] if lines else f"exit code {self._proc.returncode}"
         if self._error is not None:
             raise OSError(f"run log {self.dir}: writer failed: {self._error}")
         if csv:
             export_csv(self.dir)
         if summary is not None:
             write_json(self.dir / SUMMARY, summary)
+
+
+def _write_log(directory: Path, can_name: str, stream) -> None:
+    """The writer process: read batches from ``stream`` until its end, write them out."""
+    import can
+
+    bin_file = open(directory / SAMPLES_BIN, "ab")
+    can_path = directory / can_name
+    logger = can.Logger(str(can_path))
+    first = True
+    try:
+        while True:
+            head = stream.read(_BATCH.size)
+            if len(head) < _BATCH.size:
+                return  # end of input (the run closed, or its process is gone)
+            kind, size = _BATCH.unpack(head)
+            payload = stream.read(size)
+            if kind == b"R":
+                bin_file.write(payload[: len(payload) - len(payload) % 8])
+            elif kind == b"C":
+                i = 0
+                while i + _FRAME.size <= len(payload):
+                    ts, fid, flags, n = _FRAME.unpack_from(payload, i)
+                    i += _FRAME.size
+                    kw = {name: bool(flags >> b & 1) for b, name in enumerate(_FLAG_BITS)}
+                    msg = can.Message(
+                        timestamp=ts, arbitration_id=fid, data=payload[i : i + n], **kw
+                    )
+                    i += n
+                    if first:
+                        # The ASC header's start time loses its milliseconds (python-can 4.6
+                        # writes "00:00:00.1" for 1 ms), so keep the first frame's time apart.
+                        write_json(directory / CAN_META, {"t0": ts, "file": can_name})
+                        first = False
+                    logger.on_message_received(msg)
+            elif kind == b"F":
+                bin_file.flush()
+                f = getattr(logger, "file", None)
+                if f is not None and hasattr(f, "flush") and can_path.suffix != ".blf":
+                    f.flush()
+    finally:
+        bin_file.close()
+        logger.stop()
 
 
 def read_samples(directory: str | Path) -> dict[str, np.ndarray]:
@@ -229,3 +301,11 @@ def read_can_log(directory: str | Path) -> list:
         if p.is_file():
             return list(can.LogReader(str(p)))
     raise OSError(f"{d}: no CAN log (can.asc or can.blf)")
+
+
+if __name__ == "__main__":  # the writer process of a RunLog
+    try:
+        _write_log(Path(sys.argv[1]), sys.argv[2], sys.stdin.buffer)
+    except Exception as exc:
+        print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        sys.exit(1)

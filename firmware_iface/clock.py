@@ -31,11 +31,16 @@ class WallClock:
     """Monotonic wall clock (``time.monotonic``), with a precise ``sleep_until``.
 
     ``sleep_until`` sleeps in the OS until ``spin`` seconds before ``t`` and busy-waits the rest:
-    an OS sleep alone overshoots by 50–100 µs, which is 10 % of a 1 kHz period.
+    an OS sleep alone overshoots by 50–100 µs, which is 10 % of a 1 kHz period. ``busy=True``
+    never sleeps in the OS (the waiting thread keeps its core): on a virtual machine every OS
+    sleep of a 1 kHz loop ends in a slow wake-up on a cold cache, and a 1 kHz session against
+    the in-process mock rig missed 6–10 % of its deadlines sleeping, 0.6 % busy-waiting
+    (docs/session.md). Use it where the loop may own a core (``[rig] busy_wait``).
     """
 
-    def __init__(self, spin: float = 2e-4) -> None:
+    def __init__(self, spin: float = 2e-4, *, busy: bool = False) -> None:
         self.spin = float(spin)
+        self.busy = bool(busy)
 
     @staticmethod
     def now() -> float:
@@ -49,7 +54,7 @@ class WallClock:
             left = t - time.monotonic()
             if left <= 0:
                 return
-            if left > self.spin:
+            if left > self.spin and not self.busy:
                 time.sleep(left - self.spin)
 
 
@@ -70,11 +75,11 @@ class CooperativeClock(WallClock):
     waking it 50–100 µs late costs nothing; spinning for it would only burn a shared core).
     The caller's deadline comes first: a device cycle that would not finish before ``t`` (its
     running mean duration) waits until the caller's next ``sleep_until``, by at most
-    ``max_defer`` s; a device is never run before its time.
+    ``max_defer`` s; a device is never run before its time. ``busy``: see :class:`WallClock`.
     """
 
-    def __init__(self, spin: float = 2e-4, max_defer: float = 1e-3) -> None:
-        super().__init__(spin)
+    def __init__(self, spin: float = 2e-4, max_defer: float = 1e-3, *, busy: bool = False) -> None:
+        super().__init__(spin, busy=busy)
         self.max_defer = float(max_defer)
         self._devices: list[Device] = []
         self._cost = 3e-4  # running mean of one device step (s)
@@ -110,7 +115,7 @@ class CooperativeClock(WallClock):
                 if due is not None and now < due < wake:
                     wake, spin = due, 0.0
             left = wake - now
-            if left > spin:
+            if left > spin and not self.busy:
                 time.sleep(left - spin)
             while time.monotonic() < wake:
                 pass

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from firmware_iface.actuator_bus import ActuatorBus
-from firmware_iface.clock import CooperativeClock
+from firmware_iface.clock import CooperativeClock, WallClock
 from firmware_iface.loadcell import LoadCell
 from firmware_iface.mock import MockRig
 
@@ -31,8 +31,15 @@ class _Recorder:
             self.next_due += self.dt
 
 
-def test_devices_run_on_schedule_and_deadline_is_not_early():
-    clock = CooperativeClock()
+@pytest.mark.parametrize("busy", [False, True])
+def test_devices_run_on_schedule_and_deadline_is_not_early(busy, monkeypatch):
+    clock = CooperativeClock(busy=busy)
+    if busy:  # a busy-waiting clock never gives its core to the OS
+
+        def no_sleep(_):
+            raise AssertionError("busy clock slept")
+
+        monkeypatch.setattr(time, "sleep", no_sleep)
     dev = _Recorder(clock, 2e-3)
     clock.register(dev)
     deadline = clock.now() + 0.03
@@ -69,3 +76,12 @@ def test_mock_rig_streams_feedback_and_load_cell_in_real_time():
             rig.run_realtime(duration=0.01)
         lc.close()
         act.close()
+
+
+def test_busy_wall_clock_is_never_early_and_never_sleeps(monkeypatch):
+    clock = WallClock(busy=True)
+    monkeypatch.setattr(time, "sleep", lambda _: pytest.fail("busy clock slept"))
+    for _ in range(20):
+        t = clock.now() + 1e-3
+        clock.sleep_until(t)
+        assert clock.now() >= t

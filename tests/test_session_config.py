@@ -57,6 +57,7 @@ def test_example_file_round_trips():
         (lambda d: d["servo"].update(bandwidth=[10, 20]), "servo.bandwidth"),
         (lambda d: d.pop("joints"), "missing [joints"),
         (lambda d: d["safety"].update(max_sequence_gap=1.5), "safety.max_sequence_gap"),
+        (lambda d: d["rig"].update(busy_wait="yes"), "rig.busy_wait"),
         (lambda d: d["safety"].update(sequence_window=0), "safety.sequence_window"),
     ],
 )
@@ -132,7 +133,10 @@ def test_run_log_survives_a_crash(tmp_path):
     log = RunLog(tmp_path, ["t", "x"], flush_rows=5)
     for k in range(23):
         log.add_row(np.array([k * 0.001, math.sin(k)]))
-    time.sleep(0.3)  # the writer thread has written every flushed block; no close(): a crash
+    # no close(): as after a crash, the writer process writes every block flushed to it
+    deadline = time.monotonic() + 20
+    while len(read_samples(tmp_path)["t"]) < 20 and time.monotonic() < deadline:
+        time.sleep(0.05)
     s = read_samples(tmp_path)
     assert len(s["t"]) == 20 and np.allclose(s["t"], np.arange(20) * 0.001)
     log.close({"exit": "ok"})

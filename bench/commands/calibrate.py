@@ -106,9 +106,9 @@ def run(args: argparse.Namespace) -> int:
 
         clock = SimClock()
     else:
-        from firmware_iface.clock import WallClock
+        from bench.hil import realtime_clock
 
-        clock = WallClock()
+        clock = realtime_clock(config)
     result = run_calibration(
         plan,
         clock,

@@ -147,16 +147,10 @@ def run(args: argparse.Namespace) -> int:
         from firmware_iface.clock import SimClock
 
         clock = SimClock()
-    elif is_mock:
-        # real time against the in-process mock: the rig runs in this thread while the loop
-        # waits for its deadlines (no thread fighting the loop for the interpreter)
-        from firmware_iface.clock import CooperativeClock
-
-        clock = CooperativeClock()
     else:
-        from firmware_iface.clock import WallClock
+        from bench.hil import realtime_clock
 
-        clock = WallClock()
+        clock = realtime_clock(config)
     summary = run_session(
         plan,
         clock,
