@@ -2,16 +2,19 @@
 
 1. **Start-up** to the first setpoint, as a user sees it: a fresh ``torso-bench session``
    process with an empty JAX compilation cache (cold), then again with the cache filled (warm).
-2. **Timing** at 500 Hz and 1 kHz against the in-process mock rig (the mock's firmware and
-   physics run in a thread of the same process) and, for 1 kHz, against the mock rig in its own
-   process reached over slcan and a pty (``torso-bench mock-rig --can slcan --serial pty``):
-   lateness p50/p99/max, missed deadlines, host CPU per tick, measured bus load.
-3. **Soak** at 1 kHz (in-process mock): resident memory after warm-up and at the end (growth must
-   stay < 50 MB), log growth in MB per minute.
+2. **Timing** at 500 Hz and 1 kHz against the in-process mock rig (its firmware and physics run
+   inside the loop's waits, ``CooperativeClock``), with the rig's own 5 ms safety thresholds;
+   1 kHz again with OS sleeps instead of busy waiting (``[rig] busy_wait = false``), for the
+   ratio in one run; and 1 kHz against the mock rig in its own process reached over slcan and a
+   pty (``torso-bench mock-rig --can slcan --serial pty``): lateness p50/p99/max, missed
+   deadlines, host CPU per tick, measured bus load, the wrench nrmse.
+3. **Soak** at 1 kHz (in-process mock, real time, log on): resident memory of the session and of
+   its log writer after warm-up and at the end (growth must stay < 50 MB), log growth in MB per
+   minute.
 
 Usage::
 
-    python benchmarks/bench_session.py [--duration 60] [--soak 600] [--quick]
+    python benchmarks/bench_session.py [--duration 60] [--soak 600] [--quick] [--relaxed]
 
 ``--quick`` (10 s runs, 60 s soak) is for a smoke run; the figures in the README come from the
 defaults. The small mannequin at T = 1.2 s is used: it fits the mock rig's joint limits at every
@@ -37,18 +40,29 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "session.json"
 CLI = [sys.executable, "-m", "bench"]
 MANNEQUIN, PERIOD = "small", 1.2
-#: Feedback / load-cell timeout (s) of the real-time runs (None: the rig's defaults).
-RELAX: float | None = 0.1
-#: Run the in-process mock in its own thread (the earlier design) instead of a CooperativeClock.
-THREADED_MOCK = False
+#: Feedback / load-cell timeout (s) of the real-time runs (None: the rig's defaults; --relaxed).
+RELAX: float | None = None
 
 
-def rss_mb() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
+def rss_mb(pid: int | str = "self") -> float:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:  # the process has gone
+        pass
     return float("nan")
+
+
+def children_rss_mb() -> float:
+    """Resident memory of this process's children (the run log's writer process)."""
+    pid = os.getpid()
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return float("nan")
+    return sum(rss_mb(k) for k in kids)
 
 
 def startup(cache: Path, label: str) -> dict:
@@ -101,50 +115,41 @@ def timed_run(
     label: str = "",
     sample_memory: bool = False,
     sim_clock: bool = False,
+    busy_wait: bool = True,
 ) -> dict:
-    """A session in this process: real time (WallClock) or, ``sim_clock``, lockstep (SimClock;
-    the same code and bytes, for memory and log growth over a long run on a loaded machine)."""
+    """A session in this process: real time (:func:`bench.hil.realtime_clock`, as
+    ``torso-bench session``) or, ``sim_clock``, lockstep (SimClock; the same code and bytes)."""
     from bench import session
     from bench.config import load_rig_config
-    from firmware_iface.clock import WallClock
+    from bench.hil import realtime_clock
 
-    cfg = load_rig_config(rig).with_rate(rate)
+    cfg = load_rig_config(rig).with_rate(rate).replace(busy_wait=busy_wait)
     if RELAX is not None:
-        # The mock's firmware + physics (Python + one JAX call per 1 kHz cycle) cannot keep real
-        # time on a loaded 2-core machine; with the default 5 ms thresholds the session then
-        # stops (correctly) on a silent load cell or lost feedback frames (its transmit queue
-        # overflows while it catches up). The timing runs relax them to measure the
-        # host loop; the mock's own late cycles are reported beside.
+        # --relaxed: measure the loop through stalls that the rig's 5 ms thresholds would stop
         cfg = cfg.replace(
             safety=dataclasses.replace(
                 cfg.safety, feedback_timeout=RELAX, load_cell_timeout=RELAX, max_sequence_gap=1000
             )
         )
-    model, src = session.load_model(cfg, None)
-    if cfg.mock is not None:
-        from firmware_iface.mock.truth import default_truth
+    from firmware_iface.mock.truth import default_truth
 
-        model = default_truth()  # the session "knows" the truth: timing, not calibration
-        src = "mock truth"
+    # Every run is against a mock rig with the default truth (in-process, or the mock-rig
+    # process): the session "knows" it, so the nrmse measures the streaming, not a calibration.
+    model, src = default_truth(), "mock truth"
     cycles = max(1, round(duration / PERIOD))
     plan = session.plan_session(cfg, model, src, mannequin=MANNEQUIN, period=PERIOD, cycles=cycles)
     # Resident memory at the end of every gait cycle (the live-line callback runs inside the
     # streaming loop), so what is measured is the stream, not start-up or the final CSV export.
-    mem: list[tuple[float, float]] = []
+    mem: list[tuple[float, float, float]] = []
     t0 = time.monotonic()
 
     def per_cycle(_line: str) -> None:
         if sample_memory:
-            mem.append((time.monotonic() - t0, rss_mb()))
+            mem.append((time.monotonic() - t0, rss_mb(), children_rss_mb()))
 
-    from firmware_iface.clock import CooperativeClock, SimClock
+    from firmware_iface.clock import SimClock
 
-    if sim_clock:
-        clock = SimClock()
-    elif cfg.mock is not None and cfg.mock.in_process and not THREADED_MOCK:
-        clock = CooperativeClock()  # as `torso-bench session` does: the rig runs in this thread
-    else:
-        clock = WallClock()
+    clock = SimClock() if sim_clock else realtime_clock(cfg)
     s = session.run_session(
         plan, clock, log_dir, load_cell_noise=False, figures=False, live=per_cycle
     )
@@ -163,6 +168,9 @@ def timed_run(
         "wrench_nrmse": s["wrench_nrmse"],
         "model_nrmse": s["model_nrmse"],
         "mock_late_cycles": (s.get("mock_rig") or {}).get("late_cycles"),
+        "busy_wait": busy_wait,
+        "cycles_evaluated": s.get("cycles_evaluated"),
+        "faults": s["faults"],
     }
     if sample_memory:
         out["rss_mb"] = mem
@@ -174,7 +182,8 @@ def timed_run(
         f"{label or rig} {rate:g} Hz, {cycles * PERIOD:.0f} s: exit {s['exit']}, lateness "
         f"p50/p99/max {lat['p50']:.0f}/{lat['p99']:.0f}/{lat['max']:.0f} µs, missed "
         f"{s['missed_deadlines']}/{s['ticks']}, host CPU {s['host_cpu_us_per_tick']:.0f} "
-        f"µs/tick, bus load {s['bus_load'].get('measured') or 0:.1%}"
+        f"µs/tick, bus load {s['bus_load'].get('measured') or 0:.1%}, model nrmse max "
+        f"{max((s['model_nrmse'] or {'-': float('nan')}).values()):.3f}"
     )
     return out
 
@@ -207,7 +216,6 @@ def slcan_run(rate: float, duration: float) -> dict:
         text = text.replace('url = "/dev/ttyUSB0"', f'url = "{paths["LOAD_CELL"]}"')
         toml.write_text(text)
         res = timed_run(rate, duration, None, rig=str(toml), label="slcan (2 processes)")
-        res["note"] = "session with the nominal model (the truth lives in the other process)"
         return res
     finally:
         proc.terminate()
@@ -230,14 +238,14 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="10 s runs, 60 s soak")
     ap.add_argument("--skip", nargs="*", default=(), choices=("startup", "timing", "slcan", "soak"))
     ap.add_argument(
-        "--strict",
+        "--relaxed",
         action="store_true",
-        help="keep the rig's 5 ms feedback/load-cell timeouts in the timing runs",
+        help="0.1 s feedback/load-cell timeouts in the timing runs (measure through stalls)",
     )
     args = ap.parse_args()
     global RELAX
-    if args.strict:
-        RELAX = None
+    if args.relaxed:
+        RELAX = 0.1
     if args.quick:
         args.duration, args.soak = 10.0, 60.0
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -275,6 +283,9 @@ def main() -> int:
             f"{int(r)}Hz": timed_run(r, args.duration, None, label="in-process")
             for r in (500.0, 1000.0)
         }
+        results["timing"]["1000Hz_os_sleep"] = timed_run(
+            1000.0, args.duration, None, label="in-process, OS sleeps", busy_wait=False
+        )
     if "slcan" not in args.skip:
         results.setdefault("timing", {})["1000Hz_slcan"] = slcan_run(1000.0, args.duration)
     if "soak" not in args.skip:
@@ -290,13 +301,15 @@ def main() -> int:
         soak["clock"] = args.soak_clock
         rss = soak["rss_mb"]
         t_first = rss[0][0] if rss else 0.0
-        warm = [m for t, m in rss if t >= t_first + 30.0] or [m for _, m in rss]
-        soak["rss_after_warmup_mb"] = warm[0]
-        soak["rss_growth_mb"] = max(m for _, m in rss) - warm[0]
+        warm = [r for r in rss if r[0] >= t_first + 30.0] or rss
+        for i, who in ((1, "session"), (2, "writer")):
+            soak[f"{who}_rss_after_warmup_mb"] = warm[0][i]
+            soak[f"{who}_rss_growth_mb"] = max(r[i] for r in warm) - warm[0][i]
         soak["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(
-            f"soak: RSS {warm[0]:.0f} MB after warm-up, growth {soak['rss_growth_mb']:.1f} MB, "
-            f"log {soak['log_mb_per_min']:.1f} MB/min"
+            f"soak: RSS after warm-up: session {warm[0][1]:.0f} MB (growth "
+            f"{soak['session_rss_growth_mb']:.1f} MB), log writer {warm[0][2]:.0f} MB (growth "
+            f"{soak['writer_rss_growth_mb']:.1f} MB); log {soak['log_mb_per_min']:.1f} MB/min"
         )
         results["soak"] = soak
         shutil.rmtree(d, ignore_errors=True)
