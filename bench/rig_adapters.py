@@ -275,7 +275,14 @@ def _start_mock(config: RigConfig, clock, truth, load_cell_noise, seed):
 
 def settle(io: RigIO, clock, duration: float, max_wait: float = 2.0) -> None:
     """Read the rig for at least ``duration`` s of clock time and until feedback of every axis
-    and load-cell frames are flowing (at most ``max_wait`` s; the caller checks the outcome)."""
+    and load-cell frames are flowing (at most ``max_wait`` s; the caller checks the outcome).
+
+    First, a device run by the clock (the in-process mock on a CooperativeClock) catches up
+    with the present: it stood still while the session set up (its cycles run only inside the
+    clock's waits), and a backlog worked off after enabling would make the first ticks late.
+    """
+    for _ in range(3):
+        clock.sleep_until(clock.now())
     t_start = clock.now()
     while True:
         now = clock.now()

@@ -125,8 +125,18 @@ class RunLog:
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "bench.runlog", str(self.dir), self.can_path.name],
             stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
+        # Wait until it has started (imports, files open): its start-up then never competes
+        # with the control loop for the CPU.
+        if self._proc.stdout.readline() != b"ready\n":
+            self._proc.wait()
+            raise OSError(
+                f"run log {self.dir}: writer process failed to start: "
+                f"{self._proc.stderr.read().decode(errors='replace').strip()[-500:]}"
+            )
+        self._proc.stdout.close()
         self._fd = self._proc.stdin.fileno()
         with contextlib.suppress(OSError):  # a smaller pipe only means more waiting in memory
             fcntl.fcntl(self._fd, _F_SETPIPE_SZ, _PIPE_BYTES)
@@ -209,13 +219,15 @@ class RunLog:
             write_json(self.dir / SUMMARY, summary)
 
 
-def _write_log(directory: Path, can_name: str, stream) -> None:
+def _write_log(directory: Path, can_name: str, stream, ready) -> None:
     """The writer process: read batches from ``stream`` until its end, write them out."""
     import can
 
     bin_file = open(directory / SAMPLES_BIN, "ab")
     can_path = directory / can_name
     logger = can.Logger(str(can_path))
+    ready.write(b"ready\n")
+    ready.flush()
     first = True
     try:
         while True:
@@ -305,7 +317,7 @@ def read_can_log(directory: str | Path) -> list:
 
 if __name__ == "__main__":  # the writer process of a RunLog
     try:
-        _write_log(Path(sys.argv[1]), sys.argv[2], sys.stdin.buffer)
+        _write_log(Path(sys.argv[1]), sys.argv[2], sys.stdin.buffer, sys.stdout.buffer)
     except Exception as exc:
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
         sys.exit(1)

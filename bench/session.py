@@ -28,12 +28,13 @@ load-cell calibration, ``W = R·(W_meas − bias)`` (force and moment rotated se
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -341,6 +342,10 @@ class CycleMonitor:
     (their number is ``missing_samples``). A cycle with more than :data:`MAX_MISSING` of its
     samples missing, or a gap longer than :data:`MAX_GAP`, reports no nrmse (``None``) and is not
     learnt from; a cycle cut short by a stop or Ctrl-C is not reported.
+
+    ``spread``: evaluate a cycle a step per tick over the next few ticks (real time: the whole
+    evaluation, ~0.8 ms, would make the tick after a cycle's end miss its deadline at 1 kHz);
+    otherwise (lockstep) at once. :meth:`drain` finishes what is left after the run.
     """
 
     #: Largest fraction of a cycle's samples that may be missing for it to be evaluated.
@@ -350,18 +355,29 @@ class CycleMonitor:
     #: per cent of that harmonic's amplitude, and the harmonics that high are tiny.
     MAX_GAP = 0.25
 
-    def __init__(self, plan: SessionPlan, live: Callable[[str], None] | None, learner=None):
+    def __init__(
+        self,
+        plan: SessionPlan,
+        live: Callable[[str], None] | None,
+        learner=None,
+        *,
+        spread: bool = False,
+    ):
         self.plan = plan
         self.live = live
         self.learner = learner
+        self.spread = spread
         self.buf = np.full((plan.n, 6), np.nan)
         self.history: list[dict] = []
         self._lc = None
         self._lat: list[float] = []
         self._pending: tuple[int, Setpoints] | None = None  # (cycle, block) being filled
         self._last_index = -1
+        self._jobs: collections.deque[Iterator[None]] = collections.deque()
 
     def __call__(self, tick):
+        if self._jobs:
+            self._step()
         if tick.segment != RUN:
             self.finish()
             return None
@@ -387,27 +403,40 @@ class CycleMonitor:
         if self._pending is None:
             return
         cycle, block = self._pending
-        self._pending = None
-        last = self._last_index
-        self._last_index = -1
-        self._end_of_cycle(cycle, block, last)
+        job = self._evaluate(cycle, block, self._last_index, self.buf.copy(), self._lat)
+        self._pending, self._last_index, self._lat = None, -1, []
+        self.buf[:] = np.nan
+        self._jobs.append(job)
+        if not self.spread:
+            self.drain()
 
-    def _end_of_cycle(self, cycle: int, block: Setpoints, last: int):
+    def drain(self) -> None:
+        """Finish every evaluation still in progress."""
+        while self._jobs:
+            self._step()
+
+    def _step(self) -> None:
+        try:
+            next(self._jobs[0])
+        except StopIteration:
+            self._jobs.popleft()
+
+    def _evaluate(
+        self, cycle: int, block: Setpoints, last: int, buf: np.ndarray, lat: list[float]
+    ) -> Iterator[None]:
+        """The evaluation of one cycle, in steps of ~0.1–0.2 ms (``yield`` between them)."""
         plan = self.plan
         n = plan.n
-        W_raw = correct_load_cell(self.buf, plan.model)
+        W_raw = correct_load_cell(buf, plan.model)
         have = np.all(np.isfinite(W_raw), axis=1)
         missing = int(n - have.sum())
-        lat = np.asarray(self._lat)
-        self._lat = []
-        self.buf[:] = np.nan
         max_gap = max(1, int(self.MAX_GAP * n / EVAL_HARMONICS))
         if n - 1 - last > max_gap:
             return  # cut short (Ctrl-C, a fault), not a skipped sample: nothing to report
         entry = {
             "cycle": cycle,
             "missing_samples": missing,
-            "lateness_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
+            "lateness_p99_us": float(np.percentile(lat, 99)) if lat else None,
         }
         keys = ("nrmse_reference", "nrmse_model", "nrmse_reference_raw", "nrmse_model_raw")
         if missing > self.MAX_MISSING * n or _longest_circular_run(~have) > max_gap:
@@ -424,22 +453,25 @@ class CycleMonitor:
             k = np.arange(n)
             for c in range(6):
                 W_raw[~have, c] = np.interp(k[~have], k[have], W_raw[have, c], period=n)
+        yield
         W = band_limit(W_raw, EVAL_HARMONICS)
         ref = np.column_stack([block.extra[c] for c in REF_COLS])
         pred = np.column_stack([block.extra[c] for c in PRED_COLS])
+        yield
         e_ref, e_mod = nrmse(W, ref), nrmse(W, pred)
+        yield
+        # raw: the measured samples only (no band limit, no interpolation)
+        e_ref_raw, e_mod_raw = nrmse(W_raw[have], ref[have]), nrmse(W_raw[have], pred[have])
+        yield
 
         def named(v):
             return dict(zip(WRENCH_NAMES, np.asarray(v).tolist(), strict=True))
 
         entry.update(
-            {
-                "nrmse_reference": named(e_ref),
-                "nrmse_model": named(e_mod),
-                # raw: the measured samples only (no band limit, no interpolation)
-                "nrmse_reference_raw": named(nrmse(W_raw[have], ref[have])),
-                "nrmse_model_raw": named(nrmse(W_raw[have], pred[have])),
-            }
+            nrmse_reference=named(e_ref),
+            nrmse_model=named(e_mod),
+            nrmse_reference_raw=named(e_ref_raw),
+            nrmse_model_raw=named(e_mod_raw),
         )
         self.history.append(entry)
         if self.learner is not None:
@@ -447,10 +479,9 @@ class CycleMonitor:
         if self.live is not None:
             parts = " ".join(f"{c} {v:.3f}" for c, v in zip(WRENCH_NAMES, e_ref, strict=True))
             gaps = f"  ({missing} samples missed)" if missing else ""
-            self.live(
-                f"cycle {cycle + 1}/{plan.cycles}  nrmse vs reference: {parts}  "
-                f"late p99 {entry['lateness_p99_us']:.0f} µs{gaps}"
-            )
+            p99 = entry["lateness_p99_us"]
+            late = "" if p99 is None else f"  late p99 {p99:.0f} µs"
+            self.live(f"cycle {cycle + 1}/{plan.cycles}  nrmse vs reference: {parts}{late}{gaps}")
 
     @property
     def evaluated(self) -> list[dict]:
@@ -490,15 +521,17 @@ def run_session(
 
     cfg = plan.config
     extra_names = ("phase", "cycle", *REF_COLS, *PRED_COLS, *(f"{j}_des" for j in cfg.joint_names))
+    from firmware_iface.clock import WallClock
+
+    # lockstep (a SimClock): learn and evaluate between ticks; real time (a wall clock,
+    # cooperative or not): the learner in a thread, each cycle's evaluation spread over ticks
+    lockstep = hasattr(clock, "register") and not isinstance(clock, WallClock)
     learner = None
     if plan.learn:
         from bench.learning import Learner
-        from firmware_iface.clock import WallClock
 
-        # lockstep: learn between ticks; real time (a wall clock, cooperative or not): a thread
-        lockstep = hasattr(clock, "register") and not isinstance(clock, WallClock)
         learner = Learner(plan, synchronous=lockstep, log=live)
-    monitor = CycleMonitor(plan, live, learner)
+    monitor = CycleMonitor(plan, live, learner, spread=not lockstep)
 
     def blocks():
         current = plan.cycle
@@ -564,6 +597,7 @@ def run_session(
             on_start=lambda t: first.update(t=time.perf_counter(), unix=time.time()),
         )
         mock_stats = rig.mock.stats() if rig.mock is not None else None
+    monitor.drain()
     if "t" in first:
         startup["first_setpoint_after_connect_s"] = first["t"] - t_connect
         startup["first_setpoint_unix_time"] = first["unix"]

@@ -188,10 +188,11 @@ def timed_run(
     return out
 
 
-def slcan_run(rate: float, duration: float) -> dict:
-    """The mock rig in its own process over slcan + pty; the host reaches it like hardware."""
+def slcan_run(rate: float, duration: float, busy: bool) -> dict:
+    """The mock rig in its own process over slcan + pty; the host reaches it like hardware.
+    ``busy``: the mock-rig process busy-waits too (``--busy-wait``)."""
     proc = subprocess.Popen(
-        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty"],
+        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty", *(["--busy-wait"] if busy else [])],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -215,7 +216,9 @@ def slcan_run(rate: float, duration: float) -> dict:
         text = text.replace('channel = "can0"', f'channel = "{paths["CAN_CHANNEL"]}"')
         text = text.replace('url = "/dev/ttyUSB0"', f'url = "{paths["LOAD_CELL"]}"')
         toml.write_text(text)
-        res = timed_run(rate, duration, None, rig=str(toml), label="slcan (2 processes)")
+        label = f"slcan (2 processes{', mock busy-waits' if busy else ''})"
+        res = timed_run(rate, duration, None, rig=str(toml), label=label)
+        res["mock_busy_wait"] = busy
         return res
     finally:
         proc.terminate()
@@ -287,7 +290,9 @@ def main() -> int:
             1000.0, args.duration, None, label="in-process, OS sleeps", busy_wait=False
         )
     if "slcan" not in args.skip:
-        results.setdefault("timing", {})["1000Hz_slcan"] = slcan_run(1000.0, args.duration)
+        timing = results.setdefault("timing", {})
+        timing["1000Hz_slcan"] = slcan_run(1000.0, args.duration, busy=False)
+        timing["1000Hz_slcan_mock_busy"] = slcan_run(1000.0, args.duration, busy=True)
     if "soak" not in args.skip:
         d = Path(tempfile.mkdtemp(prefix="tb-soak-"))
         soak = timed_run(

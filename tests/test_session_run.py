@@ -283,6 +283,17 @@ def test_cycle_nrmse_interpolates_gaps_in_the_measurement(plan, ten_cycles):
     assert gappy["missing_samples"] == 7
     for c, v in gappy["nrmse_model"].items():
         assert abs(v - full["nrmse_model"][c]) < 2e-3, (c, v, full["nrmse_model"][c])
+    # Spread over ticks (real time): nothing at the cycle's end, the same numbers after a few
+    mon = session.CycleMonitor(plan, live=None, spread=True)
+    mon.buf[:] = W
+    mon._pending, mon._last_index = (9, block), plan.n - 1
+    mon.finish()
+    assert mon.history == []
+    steps = 0
+    while mon._jobs:
+        mon._step()
+        steps += 1
+    assert 3 <= steps <= 8 and mon.history == [full]
     # 20 samples in a row (10 % of the cycle): no honest interpolation, no nrmse
     too_many = evaluate(list(range(10, 30)))
     assert too_many["missing_samples"] == 20 and too_many["nrmse_reference"] is None

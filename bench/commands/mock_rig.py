@@ -79,6 +79,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--watchdog", type=float, metavar="MS", help="setpoint watchdog timeout, ms")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and random faults")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--busy-wait",
+        action="store_true",
+        help="spin for each cycle's deadline instead of sleeping (keeps a core busy; far fewer "
+        "late cycles on a virtual machine)",
+    )
     f = p.add_argument_group("fault injection")
     f.add_argument(
         "--drop-setpoints",
@@ -172,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     )
     rig = MockRig(
         args.truth,
-        clock=WallClock(spin=0.0),
+        clock=WallClock(spin=0.0, busy=args.busy_wait),
         servo=ServoConfig(**servo_kw),
         firmware=FirmwareConfig(**fw_kw),
         noise=args.noise[0] if len(args.noise) == 1 else args.noise,
