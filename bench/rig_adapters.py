@@ -221,7 +221,10 @@ def open_rig(
             lc_url,
             baudrate=config.load_cell.baud,
             timeout=config.safety.load_cell_timeout,
-            threaded=not _is_sim(clock),
+            # Parsed by the control loop at each tick (a few µs when bytes are waiting): a
+            # reader thread would fight the loop for the interpreter, and a busy-waiting loop
+            # hands it the GIL only every switch interval (load-cell stalls in real time).
+            threaded=False,
             clock=clock,
         )
         lc.open()

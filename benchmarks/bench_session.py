@@ -188,11 +188,15 @@ def timed_run(
     return out
 
 
-def slcan_run(rate: float, duration: float, busy: bool) -> dict:
+def slcan_run(rate: float, duration: float, relaxed: bool) -> dict:
     """The mock rig in its own process over slcan + pty; the host reaches it like hardware.
-    ``busy``: the mock-rig process busy-waits too (``--busy-wait``)."""
+
+    Two real-time processes on this 2-core machine: the host busy-waits on one core, the mock
+    rig sleeps between its cycles (two busy-waiting processes starve each other and the
+    kernel's pty work). ``relaxed``: 0.1 s feedback / load-cell timeouts, to time the loop over
+    the whole run through the stalls that the rig's 5 ms thresholds stop on."""
     proc = subprocess.Popen(
-        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty", *(["--busy-wait"] if busy else [])],
+        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -216,9 +220,14 @@ def slcan_run(rate: float, duration: float, busy: bool) -> dict:
         text = text.replace('channel = "can0"', f'channel = "{paths["CAN_CHANNEL"]}"')
         text = text.replace('url = "/dev/ttyUSB0"', f'url = "{paths["LOAD_CELL"]}"')
         toml.write_text(text)
-        label = f"slcan (2 processes{', mock busy-waits' if busy else ''})"
-        res = timed_run(rate, duration, None, rig=str(toml), label=label)
-        res["mock_busy_wait"] = busy
+        global RELAX
+        saved, RELAX = RELAX, (0.1 if relaxed else RELAX)
+        try:
+            label = f"slcan (2 processes{', relaxed timeouts' if relaxed else ''})"
+            res = timed_run(rate, duration, None, rig=str(toml), label=label)
+        finally:
+            RELAX = saved
+        res["realtime_timeouts_s"] = 0.1 if relaxed else RELAX
         return res
     finally:
         proc.terminate()
@@ -291,8 +300,8 @@ def main() -> int:
         )
     if "slcan" not in args.skip:
         timing = results.setdefault("timing", {})
-        timing["1000Hz_slcan"] = slcan_run(1000.0, args.duration, busy=False)
-        timing["1000Hz_slcan_mock_busy"] = slcan_run(1000.0, args.duration, busy=True)
+        timing["1000Hz_slcan"] = slcan_run(1000.0, args.duration, relaxed=False)
+        timing["1000Hz_slcan_relaxed"] = slcan_run(1000.0, args.duration, relaxed=True)
     if "soak" not in args.skip:
         d = Path(tempfile.mkdtemp(prefix="tb-soak-"))
         soak = timed_run(
