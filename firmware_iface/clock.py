@@ -69,10 +69,11 @@ class CooperativeClock(WallClock):
     for real and counted as such by the loop. The devices are still reached only through their
     ports (CAN frames, serial bytes); only the CPU is shared, as it is with a thread.
 
-    ``sleep_until(t)``: repeatedly run every due device to the present (``advance_to(now)``),
-    then wait until the earliest of ``t`` and the devices' ``next_due``: an OS sleep, and a spin
-    of ``spin`` s only before ``t`` (a device's cycle carries its own simulated time stamp, so
-    waking it 50–100 µs late costs nothing; spinning for it would only burn a shared core).
+    ``sleep_until(t)``: repeatedly run every due device one cycle (``advance_to(next_due)``; a
+    device without ``next_due``: ``advance_to(now)`` once per wake-up), then wait until the
+    earliest of ``t`` and the devices' ``next_due``: an OS sleep, and a spin of ``spin`` s only
+    before ``t`` (a device's cycle carries its own simulated time stamp, so waking it 50–100 µs
+    late costs nothing; spinning for it would only burn a shared core).
     The caller's deadline comes first: a device cycle that would not finish before ``t`` (its
     running mean duration) waits until the caller's next ``sleep_until``, by at most
     ``max_defer`` s; a device is never run before its time. ``busy``: see :class:`WallClock`.
@@ -96,16 +97,24 @@ class CooperativeClock(WallClock):
         devices = self._devices
         while True:
             now = time.monotonic()
+            ran = False
             for d in devices:
                 due = getattr(d, "next_due", None)
-                if due is not None:
-                    if due > now:
-                        continue  # nothing due yet
-                    if t - now < self._cost and now - due < self.max_defer:
-                        continue  # it would make the caller late: right after its tick
+                if due is None:
+                    d.advance_to(now)
+                    continue
+                if due > now:
+                    continue  # nothing due yet
+                if t - now < self._cost and now - due < self.max_defer:
+                    continue  # it would make the caller late: right after its tick
+                # one cycle at a time, the caller's deadline checked again before the next: a
+                # device that fell behind catches up in the caller's slack, not in one block
                 start = time.monotonic()
-                d.advance_to(start)
+                d.advance_to(due)
                 self._cost += 0.1 * (time.monotonic() - start - self._cost)
+                ran = True
+            if ran:
+                continue
             now = time.monotonic()
             if now >= t:
                 return

@@ -449,7 +449,7 @@ class MockRig:
                 if not self.wire.submit(HOST, m, self.t):
                     pass  # counted by the wire (bus-off / queue full)
             while self._next <= t + 1e-12:  # 1e-12: t = k·dt computed by the host in floats
-                if self._registered and not self._sim and t - self._next > self.dt:
+                if self._registered and not self._sim and self.clock.now() - self._next > self.dt:
                     self.counters["late_cycles"] += 1  # real time, run by a CooperativeClock
                 self._cycle(self._next)
                 self._next = self.t0 + self._cycles * self.dt  # on the grid, no drift
