@@ -40,7 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "session.json"
 CLI = [sys.executable, "-m", "bench"]
 MANNEQUIN, PERIOD = "small", 1.2
-#: Feedback / load-cell timeout (s) of the real-time runs (None: the rig's defaults; --relaxed).
+#: Feedback / load-cell timeout (s) of the timing runs (None: the rig's defaults; --relaxed).
+#: Relaxed runs also widen the firmware watchdog to 2.5x it. The soak and one slcan run always
+#: relax (0.1 s).
 RELAX: float | None = None
 
 
@@ -116,6 +118,7 @@ def timed_run(
     sample_memory: bool = False,
     sim_clock: bool = False,
     busy_wait: bool = True,
+    relax: float | None = None,
 ) -> dict:
     """A session in this process: real time (:func:`bench.hil.realtime_clock`, as
     ``torso-bench session``) or, ``sim_clock``, lockstep (SimClock; the same code and bytes)."""
@@ -124,11 +127,17 @@ def timed_run(
     from bench.hil import realtime_clock
 
     cfg = load_rig_config(rig).with_rate(rate).replace(busy_wait=busy_wait)
-    if RELAX is not None:
-        # --relaxed: measure the loop through stalls that the rig's 5 ms thresholds would stop
+    relax = RELAX if relax is None else relax
+    if relax:
+        # measure the loop through stalls that the rig's thresholds would stop on (the VM
+        # stalls a process by tens of ms now and then); the firmware watchdog relaxed with them
         cfg = cfg.replace(
             safety=dataclasses.replace(
-                cfg.safety, feedback_timeout=RELAX, load_cell_timeout=RELAX, max_sequence_gap=1000
+                cfg.safety,
+                feedback_timeout=relax,
+                load_cell_timeout=relax,
+                max_sequence_gap=1000,
+                watchdog=max(cfg.safety.watchdog, 2.5 * relax),
             )
         )
     from firmware_iface.mock.truth import default_truth
@@ -169,6 +178,7 @@ def timed_run(
         "model_nrmse": s["model_nrmse"],
         "mock_late_cycles": (s.get("mock_rig") or {}).get("late_cycles"),
         "busy_wait": busy_wait,
+        "realtime_timeouts_s": relax or None,
         "cycles_evaluated": s.get("cycles_evaluated"),
         "faults": s["faults"],
     }
@@ -196,7 +206,9 @@ def slcan_run(rate: float, duration: float, relaxed: bool) -> dict:
     kernel's pty work). ``relaxed``: 0.1 s feedback / load-cell timeouts, to time the loop over
     the whole run through the stalls that the rig's 5 ms thresholds stop on."""
     proc = subprocess.Popen(
-        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty"],
+        # relaxed: the mock's firmware watchdog widened as timed_run widens the host's
+        [*CLI, "mock-rig", "--can", "slcan", "--serial", "pty"]
+        + (["--watchdog", "250"] if relaxed else []),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -220,15 +232,9 @@ def slcan_run(rate: float, duration: float, relaxed: bool) -> dict:
         text = text.replace('channel = "can0"', f'channel = "{paths["CAN_CHANNEL"]}"')
         text = text.replace('url = "/dev/ttyUSB0"', f'url = "{paths["LOAD_CELL"]}"')
         toml.write_text(text)
-        global RELAX
-        saved, RELAX = RELAX, (0.1 if relaxed else RELAX)
-        try:
-            label = f"slcan (2 processes{', relaxed timeouts' if relaxed else ''})"
-            res = timed_run(rate, duration, None, rig=str(toml), label=label)
-        finally:
-            RELAX = saved
-        res["realtime_timeouts_s"] = 0.1 if relaxed else RELAX
-        return res
+        label = f"slcan (2 processes{', relaxed timeouts' if relaxed else ''})"
+        relax = 0.1 if relaxed else 0
+        return timed_run(rate, duration, None, rig=str(toml), label=label, relax=relax)
     finally:
         proc.terminate()
         try:
@@ -308,9 +314,10 @@ def main() -> int:
             1000.0,
             args.soak,
             d,
-            label=f"soak (log on, {args.soak_clock} clock)",
+            label=f"soak (log on, {args.soak_clock} clock, relaxed timeouts)",
             sample_memory=True,
             sim_clock=args.soak_clock == "sim",
+            relax=0.1,  # it measures memory and log growth over 10 min, not the VM's stalls
         )
         soak["clock"] = args.soak_clock
         rss = soak["rss_mb"]
