@@ -462,11 +462,16 @@ def run_blocks(
     meta: Mapping | None = None,
     can_format: str = "asc",
     ramp_in: Setpoints | None = None,
+    ramp_out: tuple[Setpoints, Setpoints] | None = None,
     expected_ticks: int | None = None,
     on_start: Callable | None = None,
 ) -> RunRecord:
     """Stream ``blocks`` (see module docstring). ``ramp_in``: a pre-checked ramp from rest to the
-    first block (otherwise a quintic one is computed from the measured pose). ``on_tick(tick)``
+    first block (otherwise a quintic one is computed from the measured pose). ``ramp_out =
+    (block, ramp)``: a pre-checked ramp to rest continuing the periodic ``block`` from its first
+    sample, used when the stream ends after a block with the same positions (planning a ramp
+    takes milliseconds: a tick's deadline); any other ramp out is planned when it begins.
+    ``on_tick(tick)``
     may return ``"ramp_out"``. ``on_start(t)`` is called right after the first setpoint is sent.
     """
     cfg = rig.config
@@ -584,7 +589,14 @@ def run_blocks(
         nonlocal current, block, idx, ramping_out
         ramping_out = True
         try:
-            if sent_block is not None and sent_block.periodic:
+            if (
+                ramp_out is not None
+                and sent_block is not None
+                and sent_block.q is ramp_out[0].q
+                and sent_idx + 1 == len(sent_block)
+            ):
+                ro = ramp_out[1]
+            elif sent_block is not None and sent_block.periodic:
                 ro = blend_to(cfg, sent_block, sent_idx + 1, rest, ramp_time, "out", feedforward)
             else:
                 ro = ramp_to(

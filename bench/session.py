@@ -147,6 +147,7 @@ class SessionPlan:
     qdd_des: np.ndarray
     cycle: Setpoints
     ramp_in: Setpoints
+    ramp_out: Setpoints  # from the cycle's end (sample 0 of its continuation) to rest
     predicted: np.ndarray  # (N, 6)
     bus: dict
     feedforward: Callable
@@ -290,7 +291,7 @@ def plan_session(
     ramp_time = config.ramp_cycles * period
     zeros = np.zeros(len(config.joint_names))
     ramp_in = blend_to(config, cycle, 0, zeros, ramp_time, "in", ff)
-    blend_to(config, cycle, 0, zeros, ramp_time, "out", ff)  # the normal end, checked now
+    ramp_out = blend_to(config, cycle, 0, zeros, ramp_time, "out", ff)  # the normal end
     timings["plan_s"] = time.perf_counter() - t0
     say(
         f"pre-flight OK: {cycles} cycles + ramps inside the limits of rig '{config.name}', "
@@ -314,6 +315,7 @@ def plan_session(
         qdd_des=qdd,
         cycle=cycle,
         ramp_in=ramp_in,
+        ramp_out=ramp_out,
         predicted=W_pred,
         bus=bus,
         feedforward=ff,
@@ -593,6 +595,7 @@ def run_session(
             feedforward=plan.feedforward,
             extra_names=extra_names,
             ramp_in=plan.ramp_in,
+            ramp_out=(plan.cycle, plan.ramp_out),
             expected_ticks=n_ticks,
             on_start=lambda t: first.update(t=time.perf_counter(), unix=time.time()),
         )

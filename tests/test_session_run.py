@@ -100,10 +100,12 @@ def test_log_is_complete_and_consistent(ten_cycles, plan):
     assert (d / "samples.csv").is_file()
 
 
-def test_rest_to_rest_and_continuity(ten_cycles):
+def test_rest_to_rest_and_continuity(ten_cycles, plan):
     d, _, _ = ten_cycles
     s = read_samples(d)
     q = np.column_stack([s[f"q{i}_cmd"] for i in range(1, 5)])
+    # the ramp out streamed is the one planned and checked before enabling
+    assert np.array_equal(q[s["segment"] == 2], plan.ramp_out.q)
     # Starts and ends at rest; the largest step between ticks is what the velocity limit allows.
     assert np.allclose(q[0], 0, atol=1e-6) and np.allclose(q[-1], 0, atol=1e-6)
     vmax = np.array(mock_config().limits("velocity"))
