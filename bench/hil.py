@@ -62,6 +62,7 @@ RAMP_IN, RUN, RAMP_OUT, STOPPED = 0, 1, 2, 3
 SEGMENT_NAMES = {RAMP_IN: "ramp_in", RUN: "run", RAMP_OUT: "ramp_out", STOPPED: "stopped"}
 
 FAULT_KINDS = (
+    "setpoint_jump",
     "stale_feedback",
     "missing_feedback",
     "sequence_gap",
@@ -580,7 +581,8 @@ def run_blocks(
                 f"watchdog ({cfg.safety.watchdog * 1e3:g} ms) stops the axes"
             )
 
-    sent_block, sent_idx = None, -1
+    sent_block, sent_idx, sent_k = None, -1, 0
+    vmax = np.asarray(cfg.limits("velocity"))
 
     def begin_ramp_out():
         """Leave the trajectory for the rest pose from the sample after the last one sent:
@@ -624,12 +626,22 @@ def run_blocks(
             try:
                 if idx >= len(block):
                     try:
-                        block = next(current)
-                        idx = 0
+                        nxt = next(current)
                     except StopIteration:
                         if ramping_out:
                             break
                         begin_ramp_out()
+                        continue
+                    dt = (k - sent_k) / rate
+                    jump = _setpoint_jump(nxt, last_cmd[0], vmax, dt, cfg.joint_names)
+                    if jump is not None and not ramping_out:
+                        # a planning error (blocks that do not join): never stream the step,
+                        # leave smoothly from where the axes are commanded now
+                        faults.append(Fault("setpoint_jump", float(clock.now() - t0), k, jump))
+                        exit_kind, reason = "setpoint_jump", jump
+                        begin_ramp_out()
+                        continue
+                    block, idx = nxt, 0
                     continue
                 deadline = t0 + k * period
                 clock.sleep_until(deadline)
@@ -723,7 +735,7 @@ def run_blocks(
                         segment = STOPPED
                     else:
                         last_cmd = (qc, vc, ac)
-                        sent_block, sent_idx = block, idx
+                        sent_block, sent_idx, sent_k = block, idx, k
                         if not started:
                             started = True
                             if on_start is not None:
@@ -826,6 +838,26 @@ def run_blocks(
         if runlog is not None and not isinstance(log, RunLog):
             runlog.close(None)
     return record
+
+
+def _setpoint_jump(
+    block: Setpoints, q_last: np.ndarray, vmax: np.ndarray, dt: float, names: Sequence[str]
+) -> str | None:
+    """Why ``block`` cannot follow the last commanded position ``q_last`` after ``dt`` s (its
+    first sample further than the velocity limits allow, with 50 % margin for the sampling), or
+    None."""
+    if len(block) == 0:
+        return None
+    step = np.abs(block.q[0] - q_last)
+    allowed = 1.5 * vmax * max(dt, 0.0) + 1e-12
+    if not np.any(step > allowed):
+        return None
+    j = int(np.argmax(step / allowed))
+    return (
+        f"the next setpoint block starts {step[j]:.4g} away from the last command of "
+        f"{names[j]} (at most {allowed[j]:.3g} in {dt * 1e3:.3g} ms within its velocity "
+        f"limit): ramped out instead"
+    )
 
 
 class TickState:

@@ -11,13 +11,15 @@ measure → blend → measure → …, and each learned cycle passes the same pr
 (a step that would leave the limits is halved, up to three times, else skipped and reported).
 
 With a simulated clock the step is computed at the cycle boundary (simulated time stands still);
-in real time a worker thread computes it while the next cycle streams, and it is applied at the
-first cycle boundary after it is ready, so the control loop never waits for JAX.
+in real time a worker *process* computes it while the next cycle streams, and it is applied at
+the first cycle boundary after it is ready, so the control loop never waits for JAX. A process,
+not a thread: a thread computing for ~0.1 s shares the interpreter with the 1 kHz loop and took
+~100 of the loop's ticks.
 """
 
 from __future__ import annotations
 
-import threading
+import multiprocessing
 from collections.abc import Callable
 
 import numpy as np
@@ -41,8 +43,116 @@ def smoothstep(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return s, s1, s2
 
 
+def learning_update(ctx: dict, state, err: np.ndarray, old) -> dict:
+    """One learning step, checked (pure; what the worker process runs).
+
+    ``ctx``: ``config, model, t, period, B (B, Bd, Bdd), weights, gain, damping, inputs, rev``;
+    ``state = (q, qd, qdd)`` the desired motion streamed; ``err (N, 6)`` the measured error (mean
+    removed); ``old = (q, qd, qdd, force)`` the setpoints measured. Returns ``reduction`` and
+    either ``rejected`` (the pre-flight's message, after halving the step three times) or
+    ``scale, state`` (the new desired motion) and ``setpoints = (r, rd, rdd, tau, W_pred)``.
+    """
+    import jax.numpy as jnp
+
+    from bench.session import _cycle_setpoints
+    from bench.setpoints import learning_step
+
+    cfg, model, t = ctx["config"], ctx["model"], ctx["t"]
+    B, Bd, Bdd = ctx["B"]
+    q0, qd0, qdd0 = state
+    dq, dqd, dqdd, red = (
+        np.asarray(x)
+        for x in learning_step(
+            model.mechanism,
+            jnp.asarray(q0),
+            jnp.asarray(qd0),
+            jnp.asarray(qdd0),
+            jnp.asarray(err),
+            jnp.asarray(ctx["weights"]),
+            B,
+            Bd,
+            Bdd,
+            ctx["gain"],
+            ctx["damping"],
+            inputs=ctx["inputs"],
+        )
+    )
+    out: dict = {"reduction": float(red)}
+    rev = ctx["rev"]
+    scale = 1.0
+    for _ in range(4):
+        q, qd, qdd = q0 + scale * dq, qd0 + scale * dqd, qdd0 + scale * dqdd
+        r, rd, rdd, tau, W_pred = _cycle_setpoints(cfg, model, q, qd, qdd, ctx["period"])
+        try:
+            check_setpoints(cfg, t, q, qd, qdd, None, what="learned motion", revolute=rev)
+            check_setpoints(cfg, t, r, rd, rdd, tau, what="learned cycle", revolute=rev)
+            bq, bqd, bqdd, bf, _ = blend_arrays(old, (r, rd, rdd, tau), ctx["period"])
+            check_setpoints(cfg, t, bq, bqd, bqdd, bf, what="learning blend", revolute=rev)
+        except PreflightError as exc:
+            out["rejected"] = str(exc)
+            scale *= 0.5
+            continue
+        out.pop("rejected", None)
+        out.update(scale=scale, state=(q, qd, qdd), setpoints=(r, rd, rdd, tau, W_pred))
+        return out
+    return out
+
+
+def blend_arrays(old, new, period: float):
+    """``r = r_old + s·(r_new − r_old)`` and its derivatives over one cycle (module docstring);
+    ``old``/``new`` = ``(q, qd, qdd, force)`` ``(N, n)``. Returns ``(q, qd, qdd, force, s)``."""
+    n = old[0].shape[0]
+    s, s1, s2 = smoothstep(n)
+    s, s1, s2 = s[:, None], s1[:, None] / period, s2[:, None] / period**2
+    d, dd, ddd = (np.asarray(a) - np.asarray(b) for a, b in zip(new[:3], old[:3], strict=True))
+    q = old[0] + s * d
+    qd = old[1] + s * dd + s1 * d
+    qdd = old[2] + s * ddd + 2 * s1 * dd + s2 * d
+    force = old[3] + s * (np.asarray(new[3]) - old[3])
+    return q, qd, qdd, force, s[:, 0]
+
+
+def _worker(conn, ctx: dict, cache_dir) -> None:
+    """The learning process: compile (a zero-error step), say ready, then answer requests.
+
+    It runs at a lower priority and with single-threaded XLA, so that its computation takes
+    the core(s) the control loop does not use instead of preempting the loop.
+    """
+    import os
+    import sys
+
+    if "jax" not in sys.modules:  # read when JAX starts (the context holds no JAX array)
+        os.environ["XLA_FLAGS"] = (
+            os.environ.get("XLA_FLAGS", "")
+            + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        )
+    os.nice(10)
+    from bench.session import enable_compilation_cache
+    from dynamics_jax import RigModel
+
+    ctx = {**ctx, "model": RigModel.from_dict(ctx["model"])}
+
+    enable_compilation_cache(cache_dir)
+    n, k = ctx["t"].shape[0], len(ctx["config"].joints)
+    z = np.zeros((n, k))
+    learning_update(ctx, ctx["state"], np.zeros((n, 6)), (z, z, z, z))
+    conn.send("ready")
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        conn.send(learning_update(ctx, *msg))
+
+
 class Learner:
-    """State of the learning loop of one session (module docstring)."""
+    """State of the learning loop of one session (module docstring).
+
+    ``synchronous``: compute each step in :meth:`submit` (lockstep); else in a worker process
+    started here (it compiles before this returns; :meth:`close` stops it).
+    """
 
     def __init__(
         self,
@@ -53,144 +163,124 @@ class Learner:
         harmonics: int = HARMONICS,
         damping: float = DAMPING,
     ):
-        import jax.numpy as jnp
-
+        from bench.session import INPUTS
         from bench.setpoints import fourier_basis
+        from dynamics_jax.dynamics import WRENCH_COMPONENTS
 
         self.plan = plan
         self.sync = synchronous
         self.log = log
         self.gain, self.damping = float(gain), float(damping)
-        self.B = fourier_basis(plan.n, min(harmonics, plan.n // 2 - 1), plan.period)
+        self.B = tuple(
+            np.asarray(b)
+            for b in fourier_basis(plan.n, min(harmonics, plan.n // 2 - 1), plan.period)
+        )
         sd = np.std(plan.reference, axis=0)
-        self.weights = jnp.asarray(1.0 / np.maximum(sd, 1e-9) ** 2)
-        from bench.session import INPUTS
-        from dynamics_jax.dynamics import WRENCH_COMPONENTS
-
+        self.weights = 1.0 / np.maximum(sd, 1e-9) ** 2
         self.inputs = tuple(WRENCH_COMPONENTS.index(c) for c in INPUTS)
-        self.q, self.qd, self.qdd = plan.q_des, plan.qd_des, plan.qdd_des
+        self.state = tuple(np.asarray(x) for x in (plan.q_des, plan.qd_des, plan.qdd_des))
+        self.ctx = {
+            "config": plan.config,
+            "model": plan.model,
+            "t": plan.t,
+            "period": plan.period,
+            "B": self.B,
+            "weights": self.weights,
+            "gain": self.gain,
+            "damping": self.damping,
+            "inputs": self.inputs,
+            "rev": [c == "R" for c in plan.model.mechanism.topology_string],
+        }
         self.queue: list[Setpoints] = []
         self.history: list[dict] = []
-        self._thread: threading.Thread | None = None
-        self._result: list[Setpoints] | None = None
-        self._lock = threading.Lock()
-        self._skip_next = False
+        # the motion the next measurement must have streamed to be learnt from: a cycle of an
+        # older motion (measured while a step was being computed) would apply its error twice
+        self._latest: Setpoints = plan.cycle
+        self._request: tuple[dict, Setpoints] | None = None  # (history entry, measured block)
+        self._conn = self._proc = None
+        if not synchronous:
+            from bench.session import default_cache_dir
 
-    # -- called by the monitor at the end of a cycle ---------------------------------------
+            ctx = multiprocessing.get_context("spawn")
+            self._conn, child = ctx.Pipe()
+            # numbers only (the model as its JSON dict): unpickling a JAX array would start JAX
+            # in the worker before _worker could configure it
+            worker_ctx = {**self.ctx, "model": plan.model.to_dict(), "state": self.state}
+            self._proc = ctx.Process(
+                target=_worker,
+                args=(child, worker_ctx, default_cache_dir()),
+                name="ilc",
+                daemon=True,
+            )
+            self._proc.start()
+            child.close()
+            if not self._conn.poll(600) or self._conn.recv() != "ready":
+                self.close()
+                raise RuntimeError("learning: the worker process did not start")
+
     def warmup(self) -> None:
         """Compile the learning step (a zero-error step; no state changes)."""
-        import jax.numpy as jnp
+        n, k = self.plan.n, len(self.plan.config.joints)
+        z = np.zeros((n, k))
+        learning_update(self.ctx, self.state, np.zeros((n, 6)), (z, z, z, z))
 
-        from bench.setpoints import learning_step
+    def close(self) -> None:
+        """Stop the worker process (if any)."""
+        if self._proc is not None:
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+            self._proc.join(timeout=10)
+            if self._proc.is_alive():
+                self._proc.kill()
+            self._conn.close()
+            self._proc = None
 
-        B, Bd, Bdd = self.B
-        z = jnp.zeros((self.plan.n, 6))
-        learning_step(
-            self.plan.model.mechanism,
-            jnp.asarray(self.q),
-            jnp.asarray(self.qd),
-            jnp.asarray(self.qdd),
-            z,
-            self.weights,
-            B,
-            Bd,
-            Bdd,
-            self.gain,
-            self.damping,
-            inputs=self.inputs,
-        )
-
+    # -- called by the monitor at the end of a cycle ---------------------------------------
     def submit(self, cycle: int, W_meas: np.ndarray, block: Setpoints) -> None:
-        if block.extra.get("blend") is not None or self._skip_next:
-            self._skip_next = False
+        if block.extra.get("blend") is not None:
             self.history.append({"cycle": cycle, "role": "blend"})
             return
-        if self._thread is not None and self._thread.is_alive():
+        if self._request is not None:
             self.history.append({"cycle": cycle, "role": "busy"})
+            return
+        if block.q is not self._latest.q:
+            self.history.append({"cycle": cycle, "role": "stale"})
             return
         if not np.all(np.isfinite(W_meas)):
             self.history.append({"cycle": cycle, "role": "no data"})
             return
         err = self.plan.reference - W_meas
         err = err - err.mean(axis=0)
+        w = self.weights[list(self.inputs)]
         entry = {
             "cycle": cycle,
             "role": "measured",
-            "weighted_error": float(
-                np.sqrt(
-                    np.mean(
-                        err[:, list(self.inputs)] ** 2 * np.asarray(self.weights)[list(self.inputs)]
-                    )
-                )
-            ),
+            "weighted_error": float(np.sqrt(np.mean(err[:, list(self.inputs)] ** 2 * w))),
         }
         self.history.append(entry)
+        old = (block.q, block.qd, block.qdd, block.force)
         if self.sync:
-            self._compute(err, block, entry)
+            self._apply(learning_update(self.ctx, self.state, err, old), entry, block)
         else:
-            self._thread = threading.Thread(
-                target=self._compute, args=(err, block, entry), name="ilc", daemon=True
-            )
-            self._thread.start()
+            self._conn.send((self.state, err, old))
+            self._request = (entry, block)
 
-    def _compute(self, err: np.ndarray, block: Setpoints, entry: dict) -> None:
-        import jax.numpy as jnp
-
-        from bench.session import _cycle_setpoints
-        from bench.setpoints import learning_step
-
-        plan, cfg = self.plan, self.plan.config
-        B, Bd, Bdd = self.B
-        dq, dqd, dqdd, red = (
-            np.asarray(x)
-            for x in learning_step(
-                plan.model.mechanism,
-                jnp.asarray(self.q),
-                jnp.asarray(self.qd),
-                jnp.asarray(self.qdd),
-                jnp.asarray(err),
-                self.weights,
-                B,
-                Bd,
-                Bdd,
-                self.gain,
-                self.damping,
-                inputs=self.inputs,
-            )
-        )
-        entry["predicted_reduction"] = float(red)
-        rev = [c == "R" for c in plan.model.mechanism.topology_string]
-        scale = 1.0
-        for _ in range(4):
-            q, qd, qdd = self.q + scale * dq, self.qd + scale * dqd, self.qdd + scale * dqdd
-            r, rd, rdd, tau, W_pred = _cycle_setpoints(cfg, plan.model, q, qd, qdd, plan.period)
-            try:
-                check_setpoints(cfg, plan.t, q, qd, qdd, None, what="learned motion", revolute=rev)
-                check_setpoints(cfg, plan.t, r, rd, rdd, tau, what="learned cycle", revolute=rev)
-                new = Setpoints(r, rd, rdd, tau, extra=self._extra(block, q, W_pred), periodic=True)
-                blend = self._blend(block, new)
-                check_setpoints(
-                    cfg,
-                    plan.t,
-                    blend.q,
-                    blend.qd,
-                    blend.qdd,
-                    blend.force,
-                    what="learning blend",
-                    revolute=rev,
-                )
-            except PreflightError as exc:
-                entry["rejected"] = str(exc)
-                scale *= 0.5
-                continue
-            entry["step_scale"] = scale
-            entry.pop("rejected", None)
-            self.q, self.qd, self.qdd = q, qd, qdd
-            with self._lock:
-                self._result = [blend, new]
+    def _apply(self, res: dict, entry: dict, block: Setpoints) -> None:
+        entry["predicted_reduction"] = res["reduction"]
+        if "setpoints" not in res:
+            entry["rejected"] = res.get("rejected")
+            if self.log is not None:
+                self.log(f"learning: step skipped ({entry['rejected']})")
             return
-        if self.log is not None:
-            self.log(f"learning: step skipped ({entry.get('rejected')})")
+        entry["step_scale"] = res["scale"]
+        self.state = res["state"]
+        r, rd, rdd, tau, W_pred = res["setpoints"]
+        extra = self._extra(block, res["state"][0], W_pred)
+        new = Setpoints(r, rd, rdd, tau, extra=extra, periodic=True)
+        self.queue.extend([self._blend(block, new), new])  # block: the motion streaming now
+        self._latest = new
 
     def _extra(self, block: Setpoints, q: np.ndarray, W_pred: np.ndarray) -> dict:
         from bench.session import PRED_COLS
@@ -202,31 +292,28 @@ class Learner:
         return extra
 
     def _blend(self, old: Setpoints, new: Setpoints) -> Setpoints:
-        n, T = self.plan.n, self.plan.period
-        s, s1, s2 = smoothstep(n)
-        s, s1, s2 = s[:, None], s1[:, None] / T, s2[:, None] / T**2
-        d, dd, ddd = new.q - old.q, new.qd - old.qd, new.qdd - old.qdd
-        q = old.q + s * d
-        qd = old.qd + s * dd + s1 * d
-        qdd = old.qdd + s * ddd + 2 * s1 * dd + s2 * d
-        force = old.force + s * (new.force - old.force)
+        q, qd, qdd, force, s = blend_arrays(
+            (old.q, old.qd, old.qdd, old.force),
+            (new.q, new.qd, new.qdd, new.force),
+            self.plan.period,
+        )
         extra = {
             k: (
-                old.extra[k] + s[:, 0] * (new.extra[k] - old.extra[k])
+                old.extra[k] + s * (new.extra[k] - old.extra[k])
                 if k.startswith(("pred_", "q")) and k in new.extra
                 else v
             )
             for k, v in old.extra.items()
         }
-        extra["blend"] = s[:, 0]
+        extra["blend"] = s
         return Setpoints(q, qd, qdd, force, extra=extra, segment=RUN, periodic=True)
 
     # -- called by the block generator before each cycle -----------------------------------
     def next_block(self, current: Setpoints) -> Setpoints:
-        with self._lock:
-            if self._result is not None:
-                self.queue.extend(self._result)
-                self._result = None
+        if self._request is not None and self._conn.poll():
+            entry, block = self._request
+            self._request = None
+            self._apply(self._conn.recv(), entry, block)
         if self.queue:
             return self.queue.pop(0)
         return current

@@ -316,6 +316,7 @@ def read_can_log(directory: str | Path) -> list:
 
 
 if __name__ == "__main__":  # the writer process of a RunLog
+    os.nice(5)  # behind the control loop: its pipe holds ~1 s of the run
     try:
         _write_log(Path(sys.argv[1]), sys.argv[2], sys.stdin.buffer, sys.stdout.buffer)
     except Exception as exc:

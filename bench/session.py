@@ -526,7 +526,8 @@ def run_session(
     from firmware_iface.clock import WallClock
 
     # lockstep (a SimClock): learn and evaluate between ticks; real time (a wall clock,
-    # cooperative or not): the learner in a thread, each cycle's evaluation spread over ticks
+    # cooperative or not): the learner in a worker process, each cycle's evaluation spread
+    # over ticks
     lockstep = hasattr(clock, "register") and not isinstance(clock, WallClock)
     learner = None
     if plan.learn:
@@ -542,64 +543,68 @@ def run_session(
                 current = learner.next_block(current)
             yield plan.cycle_block(i, current)
 
-    t_connect = time.perf_counter()
-    startup = dict(plan.timings)
-    first = {}
-    log = None
-    with hil.connect(
-        cfg,
-        clock,
-        truth=truth,
-        load_cell_noise=load_cell_noise,
-        seed=seed,
-        feedforward=plan.bus["feedforward"],
-    ) as rig:
-        startup["connect_s"] = time.perf_counter() - t_connect
-        if on_connect is not None:
-            on_connect(rig)
-        if log_dir is not None:
-            from bench.hil import sample_columns
-
-            log = RunLog(
-                log_dir,
-                sample_columns(cfg.joint_names, extra_names),
-                flush_rows=max(1, int(cfg.control_rate / 20)),
-                can_format=can_format,
-                meta={
-                    "rate": cfg.control_rate,
-                    "joints": list(cfg.joint_names),
-                    "period": plan.period,
-                    "n_per_cycle": plan.n,
-                    "mannequin": plan.mannequin,
-                    "model": plan.model_source,
-                    "rig": cfg.name,
-                    "load_cell_correction": {
-                        "bias": np.asarray(plan.model.load_cell_bias).tolist(),
-                        "rotation_rpy": np.asarray(plan.model.load_cell_rotation).tolist(),
-                    },
-                },
-            )
-        n_ticks = (
-            plan.n * plan.cycles
-            + len(plan.ramp_in)
-            + 2 * int(cfg.ramp_cycles * plan.period * cfg.control_rate)
-            + 64
-        )
-        record = hil.run_blocks(
-            rig,
-            blocks(),
+    try:
+        t_connect = time.perf_counter()
+        startup = dict(plan.timings)
+        first = {}
+        log = None
+        with hil.connect(
+            cfg,
             clock,
-            log,
-            monitor,
-            ramp_time=cfg.ramp_cycles * plan.period,
-            feedforward=plan.feedforward,
-            extra_names=extra_names,
-            ramp_in=plan.ramp_in,
-            ramp_out=(plan.cycle, plan.ramp_out),
-            expected_ticks=n_ticks,
-            on_start=lambda t: first.update(t=time.perf_counter(), unix=time.time()),
-        )
-        mock_stats = rig.mock.stats() if rig.mock is not None else None
+            truth=truth,
+            load_cell_noise=load_cell_noise,
+            seed=seed,
+            feedforward=plan.bus["feedforward"],
+        ) as rig:
+            startup["connect_s"] = time.perf_counter() - t_connect
+            if on_connect is not None:
+                on_connect(rig)
+            if log_dir is not None:
+                from bench.hil import sample_columns
+
+                log = RunLog(
+                    log_dir,
+                    sample_columns(cfg.joint_names, extra_names),
+                    flush_rows=max(1, int(cfg.control_rate / 20)),
+                    can_format=can_format,
+                    meta={
+                        "rate": cfg.control_rate,
+                        "joints": list(cfg.joint_names),
+                        "period": plan.period,
+                        "n_per_cycle": plan.n,
+                        "mannequin": plan.mannequin,
+                        "model": plan.model_source,
+                        "rig": cfg.name,
+                        "load_cell_correction": {
+                            "bias": np.asarray(plan.model.load_cell_bias).tolist(),
+                            "rotation_rpy": np.asarray(plan.model.load_cell_rotation).tolist(),
+                        },
+                    },
+                )
+            n_ticks = (
+                plan.n * plan.cycles
+                + len(plan.ramp_in)
+                + 2 * int(cfg.ramp_cycles * plan.period * cfg.control_rate)
+                + 64
+            )
+            record = hil.run_blocks(
+                rig,
+                blocks(),
+                clock,
+                log,
+                monitor,
+                ramp_time=cfg.ramp_cycles * plan.period,
+                feedforward=plan.feedforward,
+                extra_names=extra_names,
+                ramp_in=plan.ramp_in,
+                ramp_out=(plan.cycle, plan.ramp_out),
+                expected_ticks=n_ticks,
+                on_start=lambda t: first.update(t=time.perf_counter(), unix=time.time()),
+            )
+            mock_stats = rig.mock.stats() if rig.mock is not None else None
+    finally:
+        if learner is not None:
+            learner.close()
     monitor.drain()
     if "t" in first:
         startup["first_setpoint_after_connect_s"] = first["t"] - t_connect

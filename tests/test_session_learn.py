@@ -9,25 +9,33 @@ a static offset the motion cannot learn away, and calibration's job).
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
 import pytest
 
 from bench import session
 from bench.config import mock_config
+from bench.learning import Learner
 from firmware_iface.clock import SimClock
 from firmware_iface.mock.truth import default_truth
 
 
 @pytest.fixture(scope="module")
-def learned():
+def plan():
     truth = default_truth()
     cfg = mock_config(rate=250.0, noise=False)
     model, src = session.load_model(cfg, None)
     model.load_cell_bias = truth.load_cell_bias
     model.load_cell_rotation = truth.load_cell_rotation
-    plan = session.plan_session(
+    return session.plan_session(
         cfg, model, src, mannequin="small", period=0.8, cycles=5, learn=True
     )
-    return session.run_session(plan, SimClock(), None, truth=truth)
+
+
+@pytest.fixture(scope="module")
+def learned(plan):
+    return session.run_session(plan, SimClock(), None, truth=default_truth())
 
 
 def test_learning_reduces_the_wrench_error(learned):
@@ -41,3 +49,32 @@ def test_learning_reduces_the_wrench_error(learned):
     for c in ("Fx", "Fz", "My"):  # the dynamic inputs (Fy's error is the static mass offset)
         assert last[c] < 0.6 * first[c], (c, first[c], last[c])
     assert all(c.get("step_scale", 1.0) == 1.0 for c in measured[:-1])  # no step was rejected
+
+
+def test_worker_process_computes_the_same_step(plan):
+    # Real time: the step runs in a worker process (the loop's interpreter is not shared) and
+    # is picked up at the first cycle boundary after it is ready; the blocks are the same.
+    rng = np.random.default_rng(0)
+    sd = np.std(plan.reference, axis=0)
+    W = plan.reference + 0.1 * sd * rng.normal(0, 1, plan.reference.shape)
+    block = plan.cycle_block(0)
+    here = Learner(plan, synchronous=True)
+    here.submit(0, W, block)
+    there = Learner(plan, synchronous=False)
+    try:
+        there.submit(0, W, block)  # returns at once; the block stays until the step is ready
+        deadline = time.monotonic() + 120
+        while (got := there.next_block(block)) is block and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert got is not block and len(there.queue) == 1  # the blend now, the new cycle next
+        for mine, theirs in zip(here.queue, [got, *there.queue], strict=True):
+            np.testing.assert_allclose(theirs.q, mine.q, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(theirs.force, mine.force, rtol=0, atol=1e-9)
+        assert there.history == here.history
+        # a cycle of the old motion, measured while the step was computed, is not learnt from
+        # (its error is already corrected for, and a blend from it would jump)
+        there.submit(1, W, block)
+        assert there.history[-1] == {"cycle": 1, "role": "stale"} and there._request is None
+    finally:
+        there.close()
+    assert there._proc is None

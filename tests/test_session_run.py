@@ -299,3 +299,29 @@ def test_cycle_nrmse_interpolates_gaps_in_the_measurement(plan, ten_cycles):
     # 20 samples in a row (10 % of the cycle): no honest interpolation, no nrmse
     too_many = evaluate(list(range(10, 30)))
     assert too_many["missing_samples"] == 20 and too_many["nrmse_reference"] is None
+
+
+def test_blocks_that_do_not_join_are_never_streamed(plan, truth, tmp_path):
+    # A planning error (the second cycle shifted by 0.02 rad on q1): the loop refuses the step,
+    # ramps out smoothly from the last command and exits with the reason.
+    from bench import hil
+
+    first = plan.cycle_block(0)
+    shifted = plan.cycle_block(1)
+    shifted.q = shifted.q + np.array([0.02, 0.0, 0.0, 0.0])
+    with hil.connect(plan.config, clock := SimClock(), truth=truth) as rig:
+        rec = hil.run_blocks(
+            rig,
+            [first, shifted],
+            clock,
+            tmp_path,
+            ramp_time=plan.period,
+            extra_names=tuple(first.extra),
+            ramp_in=plan.ramp_in,
+        )
+    assert rec.exit == "setpoint_jump" and "q1" in rec.reason
+    s = read_samples(tmp_path)
+    q = np.column_stack([s[f"q{i}_cmd"] for i in range(1, 5)])
+    vmax = np.array(plan.config.limits("velocity"))
+    assert np.all(np.abs(np.diff(q, axis=0)) <= vmax / RATE + 1e-9)  # no step streamed
+    assert np.allclose(q[-1], 0, atol=1e-6) and s["segment"][-1] == 2  # ramped out to rest
