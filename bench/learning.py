@@ -130,12 +130,9 @@ def _worker(conn, ctx: dict, cache_dir) -> None:
     from bench.session import enable_compilation_cache
     from dynamics_jax import RigModel
 
-    ctx = {**ctx, "model": RigModel.from_dict(ctx["model"])}
-
     enable_compilation_cache(cache_dir)
-    n, k = ctx["t"].shape[0], len(ctx["config"].joints)
-    z = np.zeros((n, k))
-    learning_update(ctx, ctx["state"], np.zeros((n, 6)), (z, z, z, z))
+    ctx = {**ctx, "model": RigModel.from_dict(ctx["model"])}
+    _warm_up(ctx, ctx["state"])
     conn.send("ready")
     while True:
         try:
@@ -144,7 +141,17 @@ def _worker(conn, ctx: dict, cache_dir) -> None:
             return
         if msg is None:
             return
-        conn.send(learning_update(ctx, *msg))
+        try:
+            conn.send(learning_update(ctx, *msg))
+        except Exception as exc:  # reported as a skipped step; the session streams on
+            conn.send({"reduction": float("nan"), "rejected": f"learning step failed: {exc}"})
+
+
+def _warm_up(ctx: dict, state) -> None:
+    """Compile the learning step: a zero-error step (it changes nothing)."""
+    n, k = ctx["t"].shape[0], len(ctx["config"].joints)
+    z = np.zeros((n, k))
+    learning_update(ctx, state, np.zeros((n, 6)), (z, z, z, z))
 
 
 class Learner:
@@ -198,6 +205,7 @@ class Learner:
         self._latest: Setpoints = plan.cycle
         self._request: tuple[dict, Setpoints] | None = None  # (history entry, measured block)
         self._conn = self._proc = None
+        self._worker_lost = False
         if not synchronous:
             from bench.session import default_cache_dir
 
@@ -220,9 +228,7 @@ class Learner:
 
     def warmup(self) -> None:
         """Compile the learning step (a zero-error step; no state changes)."""
-        n, k = self.plan.n, len(self.plan.config.joints)
-        z = np.zeros((n, k))
-        learning_update(self.ctx, self.state, np.zeros((n, 6)), (z, z, z, z))
+        _warm_up(self.ctx, self.state)
 
     def close(self) -> None:
         """Stop the worker process (if any)."""
@@ -245,6 +251,9 @@ class Learner:
         if self._request is not None:
             self.history.append({"cycle": cycle, "role": "busy"})
             return
+        if self._worker_lost:
+            self.history.append({"cycle": cycle, "role": "no worker"})
+            return
         if block.q is not self._latest.q:
             self.history.append({"cycle": cycle, "role": "stale"})
             return
@@ -264,7 +273,12 @@ class Learner:
         if self.sync:
             self._apply(learning_update(self.ctx, self.state, err, old), entry, block)
         else:
-            self._conn.send((self.state, err, old))
+            try:
+                self._conn.send((self.state, err, old))
+            except OSError:  # the worker is gone: learning stops, the run goes on
+                self._worker_lost = True
+                entry["role"] = "no worker"
+                return
             self._request = (entry, block)
 
     def _apply(self, res: dict, entry: dict, block: Setpoints) -> None:
@@ -313,7 +327,12 @@ class Learner:
         if self._request is not None and self._conn.poll():
             entry, block = self._request
             self._request = None
-            self._apply(self._conn.recv(), entry, block)
+            try:
+                res = self._conn.recv()
+            except (EOFError, OSError):  # the worker is gone: learning stops, the run goes on
+                res = {"reduction": float("nan"), "rejected": "learning worker process exited"}
+                self._worker_lost = True
+            self._apply(res, entry, block)
         if self.queue:
             return self.queue.pop(0)
         return current

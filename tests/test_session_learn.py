@@ -75,6 +75,13 @@ def test_worker_process_computes_the_same_step(plan):
         # (its error is already corrected for, and a blend from it would jump)
         there.submit(1, W, block)
         assert there.history[-1] == {"cycle": 1, "role": "stale"} and there._request is None
+        # a worker that dies: learning stops, the stream goes on with the motion it has
+        there._proc.kill()
+        there._proc.join()
+        latest = there.queue[0]
+        there.submit(3, W, plan.cycle_block(3, latest))
+        assert there.history[-1]["role"] == "no worker"
+        assert there.next_block(latest) is latest
     finally:
         there.close()
     assert there._proc is None
