@@ -20,6 +20,9 @@ Lifecycle (ros2_control style)::
   (``load_cell_silent``), ``|q_meas − q_cmd|`` above a joint's ``tracking_error``
   (``tracking_error``), a send that fails (``send_failed``). Detection happens on the first tick
   after the condition holds, so a stop is commanded within one or two control periods.
+* **Blocks that do not join** (the next block's first sample further from the last command than
+  the velocity limits allow: a planning error) are never streamed: the loop ramps out from the
+  last command instead and the run ends ``setpoint_jump``.
 * **Ctrl-C** (``KeyboardInterrupt``) or ``on_tick`` returning ``"ramp_out"``: the stream leaves
   the trajectory on a quintic ramp to the rest pose (C² continuous, inside the velocity and
   acceleration limits), then disables; a second Ctrl-C during the ramp stops at once.
@@ -472,8 +475,8 @@ def run_blocks(
     (block, ramp)``: a pre-checked ramp to rest continuing the periodic ``block`` from its first
     sample, used when the stream ends after a block with the same positions (planning a ramp
     takes milliseconds: a tick's deadline); any other ramp out is planned when it begins.
-    ``on_tick(tick)``
-    may return ``"ramp_out"``. ``on_start(t)`` is called right after the first setpoint is sent.
+    ``on_tick(tick)`` may return ``"ramp_out"``. ``on_start(t)`` is called right after the first
+    setpoint is sent.
     """
     cfg = rig.config
     io = rig.io
