@@ -297,11 +297,10 @@ def main() -> int:
 
     enable_compilation_cache()
     if "timing" not in args.skip:
-        results["timing"] = {
-            f"{int(r)}Hz": timed_run(r, args.duration, None, label="in-process")
-            for r in (500.0, 1000.0)
-        }
-        results["timing"]["1000Hz_os_sleep"] = timed_run(
+        timing = results.setdefault("timing", {})  # entries of skipped runs are kept
+        for r in (500.0, 1000.0):
+            timing[f"{int(r)}Hz"] = timed_run(r, args.duration, None, label="in-process")
+        timing["1000Hz_os_sleep"] = timed_run(
             1000.0, args.duration, None, label="in-process, OS sleeps", busy_wait=False
         )
     if "slcan" not in args.skip:
