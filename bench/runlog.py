@@ -165,6 +165,10 @@ class RunLog:
 
     def flush(self) -> None:
         """Hand the buffered CAN frames and rows to the writer (then ask it to flush to disk)."""
+        if self._error is not None:  # the writer is gone: nothing can be written any more
+            self._cans.clear()
+            self._n = 0
+            return
         out = self._pending
         if self._cans:
             out += _BATCH.pack(b"C", len(self._cans))

@@ -146,6 +146,16 @@ def test_run_log_survives_a_crash(tmp_path):
     assert len(read_samples(tmp_path)["t"]) == 23
 
 
+def test_run_log_writer_lost_is_reported_not_raised_in_the_loop(tmp_path):
+    log = RunLog(tmp_path, ["t", "x"], flush_rows=5)
+    log._proc.kill()  # the writer dies (killed, disk full...)
+    log._proc.wait()
+    for k in range(50):  # the control loop goes on: adding rows never raises
+        log.add_row(np.array([k * 0.001, 0.0]))
+    with pytest.raises(OSError, match="writer"):
+        log.close({"exit": "ok"})
+
+
 def _cli(capsys, *argv):
     rc = cli.main(list(argv))
     err = capsys.readouterr().err.strip().splitlines()
