@@ -158,7 +158,7 @@ class Learner:
     """State of the learning loop of one session (module docstring).
 
     ``synchronous``: compute each step in :meth:`submit` (lockstep); else in a worker process
-    started here (it compiles before this returns; :meth:`close` stops it).
+    started here (:meth:`close` stops it). Either way the step is compiled before this returns.
     """
 
     def __init__(
@@ -206,7 +206,9 @@ class Learner:
         self._request: tuple[dict, Setpoints] | None = None  # (history entry, measured block)
         self._conn = self._proc = None
         self._worker_lost = False
-        if not synchronous:
+        if synchronous:
+            _warm_up(self.ctx, self.state)  # compile now, not in the middle of the run
+        else:
             from bench.session import default_cache_dir
 
             ctx = multiprocessing.get_context("spawn")
@@ -225,10 +227,6 @@ class Learner:
             if not self._conn.poll(600) or self._conn.recv() != "ready":
                 self.close()
                 raise RuntimeError("learning: the worker process did not start")
-
-    def warmup(self) -> None:
-        """Compile the learning step (a zero-error step; no state changes)."""
-        _warm_up(self.ctx, self.state)
 
     def close(self) -> None:
         """Stop the worker process (if any)."""

@@ -323,12 +323,6 @@ def plan_session(
         gse_message=gse_message,
         learn=learn,
     )
-    if learn:  # compile the learning step now, not in the middle of the run
-        from bench.learning import Learner
-
-        t3 = time.perf_counter()
-        Learner(plan).warmup()
-        timings["learning_compile_s"] = time.perf_counter() - t3
     return plan
 
 
@@ -530,10 +524,13 @@ def run_session(
     # over ticks
     lockstep = hasattr(clock, "register") and not isinstance(clock, WallClock)
     learner = None
+    learn_s = None
     if plan.learn:
         from bench.learning import Learner
 
-        learner = Learner(plan, synchronous=lockstep, log=live)
+        t_learn = time.perf_counter()
+        learner = Learner(plan, synchronous=lockstep, log=live)  # compiled before the run
+        learn_s = time.perf_counter() - t_learn
     monitor = CycleMonitor(plan, live, learner, spread=not lockstep)
 
     def blocks():
@@ -546,6 +543,8 @@ def run_session(
     try:
         t_connect = time.perf_counter()
         startup = dict(plan.timings)
+        if learn_s is not None:
+            startup["learning_start_s"] = learn_s
         first = {}
         log = None
         with hil.connect(
