@@ -53,7 +53,7 @@ from bench.records import (
     WRENCH_NAMES,
     Setpoints,
 )
-from bench.setpoints import cycle_setpoints_for as _cycle_setpoints
+from bench.setpoints import plan_setpoints_for
 from bench.stop import checkpoint
 from dynamics_jax.dynamics import GRAVITY
 from dynamics_jax.equivalence import nrmse
@@ -213,8 +213,8 @@ def plan_session(
         t_ref, W_h, W, static_offset, upper_mass = _emulated_reference(
             config, model, man, label, period, n, joints, say, timings
         )
-        q, qd, qdd, gse_message = _periodic_motion(model, period, t_ref, W, say, timings)
-        setpoints = _setpoints(config, model, period, q, qd, qdd, timings, velocity_ff)
+        q, qd, qdd, W_model, gse_message = _periodic_motion(model, period, t_ref, W, say, timings)
+        setpoints = _setpoints(config, model, period, q, qd, qdd, W_model, timings, velocity_ff)
         if key is not None:
             from bench import plan_cache as cache
 
@@ -315,7 +315,8 @@ def _cached_parts(cached: dict, model, label, period, say, timings):
 
 def _periodic_motion(model, period, t, W, say, timings):
     """Step 2: the periodic GSE solution ``q, q̇, q̈ (N, n)`` reproducing ``W``'s input
-    components (harmonic balance), and the line that says how well."""
+    components (harmonic balance), the model's wrench along it ``(N, 6)`` (the GSE's output:
+    the predicted wrench, not computed again) and the line that says how well."""
     from dynamics_jax.gse import periodic_solution
 
     t0 = time.perf_counter()
@@ -332,14 +333,14 @@ def _periodic_motion(model, period, t, W, say, timings):
         f"reproduced to nrmse {float(err.max()):.1e} ({gse.iterations} Newton steps)"
     )
     say(f"GSE: {gse_message} ({timings['gse_s']:.1f} s)")
-    return q, qd, qdd, gse_message
+    return q, qd, qdd, np.asarray(gse.wrench), gse_message
 
 
-def _setpoints(config, model, period, q, qd, qdd, timings, velocity_ff):
-    """Step 3: the cycle's setpoints (lag-compensated, feed-forward, predicted wrench):
-    ``(r, ṙ, r̈, τ (N, n), W_pred (N, 6))``."""
+def _setpoints(config, model, period, q, qd, qdd, W_model, timings, velocity_ff):
+    """Step 3: the cycle's setpoints (lag-compensated, feed-forward, predicted wrench
+    ``W_model``, the model's along ``q``): ``(r, ṙ, r̈, τ (N, n), W_pred (N, 6))``."""
     t0 = time.perf_counter()
-    out = _cycle_setpoints(config, model, q, qd, qdd, period, velocity_ff=velocity_ff)
+    out = plan_setpoints_for(config, model, q, qd, qdd, period, W_model, velocity_ff=velocity_ff)
     timings["setpoints_s"] = time.perf_counter() - t0
     checkpoint("planning")
     return out
@@ -361,13 +362,15 @@ def _checked_cycle(config, model, period, t_cycle, W, q, qd, qdd, setpoints):
 
 
 def _feedforward_of(model) -> Callable:
-    """``ff(q, q̇, q̈) -> τ (T, n)`` of ``model`` for any motion (the ramps, a stop's ramp out)."""
-    from dynamics_jax.setpoints import feedforward_force
+    """``ff(q, q̇, q̈) -> τ (T, n)`` of ``model`` for any motion (the ramps, a stop's ramp out):
+    the cycle's feed-forward program (fixed chunks), so a stop's ramp of a new duration runs
+    code compiled before enabling."""
+    from dynamics_jax.setpoints import feedforward_chunked
 
     mech = model.mechanism
 
     def ff(qq, vv, aa):
-        return np.asarray(feedforward_force(mech, model.viscous, model.coulomb, qq, vv, aa))
+        return feedforward_chunked(mech, model.viscous, model.coulomb, qq, vv, aa)
 
     return ff
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from dynamics_jax.setpoints import cycle_setpoints
+from dynamics_jax.setpoints import cycle_setpoints, feedforward_chunked, servo_commands
 
 #: Bandwidth (Hz) assumed when the rig's servo bandwidth is unknown (nothing is compensated).
 UNKNOWN_BANDWIDTH = 1e3
@@ -26,17 +26,22 @@ def effective_delay(transport_delay: float, feedback_rate: float, control_rate: 
     return transport_delay + 1.0 / feedback_rate + 0.5 / control_rate
 
 
+def _servo(plan_cfg, n: int) -> tuple[tuple, float, float, bool]:
+    """``(bandwidth (n,), damping, delay, compensate)`` of rig ``plan_cfg``'s ``[servo]``."""
+    sv = plan_cfg.servo
+    bw = sv.bandwidth if sv.bandwidth is not None else (UNKNOWN_BANDWIDTH,) * n
+    compensate = bool(sv.compensate and sv.bandwidth is not None)
+    delay = effective_delay(sv.delay, plan_cfg.feedback_rate, plan_cfg.control_rate)
+    return bw, float(sv.damping), float(delay), compensate
+
+
 def cycle_setpoints_for(plan_cfg, model, q, qd, qdd, period, *, velocity_ff: bool):
     """:func:`dynamics_jax.setpoints.cycle_setpoints` for rig ``plan_cfg`` (a
     :class:`~bench.config.RigConfig`; its servo and rates) and ``model`` (a
     :class:`dynamics_jax.RigModel`): ``(r, rd, rdd, tau, W_pred)`` numpy arrays, each
     ``(N, n)`` (``W_pred (N, 6)``). ``velocity_ff``: the plan's bus budget streams a velocity
     feed-forward (``"velocity" in plan.bus["feedforward"]``, computed once per plan)."""
-    sv = plan_cfg.servo
-    n = q.shape[1]
-    bw = sv.bandwidth if sv.bandwidth is not None else (UNKNOWN_BANDWIDTH,) * n
-    compensate = bool(sv.compensate and sv.bandwidth is not None)
-    delay = effective_delay(sv.delay, plan_cfg.feedback_rate, plan_cfg.control_rate)
+    bw, damping, delay, compensate = _servo(plan_cfg, q.shape[1])
     r, rd, rdd, tau, W = (
         np.asarray(x)
         for x in cycle_setpoints(
@@ -48,10 +53,35 @@ def cycle_setpoints_for(plan_cfg, model, q, qd, qdd, period, *, velocity_ff: boo
             jnp.asarray(qdd),
             float(period),
             jnp.asarray(bw),
-            float(sv.damping),
-            float(delay),
+            damping,
+            delay,
             compensate=compensate,
             velocity_ff=velocity_ff,
         )
     )
     return r, rd, rdd, tau, W
+
+
+def plan_setpoints_for(plan_cfg, model, q, qd, qdd, period, wrench, *, velocity_ff: bool):
+    """What :func:`cycle_setpoints_for` returns, for a plan that already has the model's wrench
+    along the motion (``wrench (N, 6)``: the GSE's ``base_wrench(model.mechanism, q, q̇, q̈)``,
+    returned as ``W_pred``): the commands by :func:`dynamics_jax.setpoints.servo_commands`, the
+    feed-forward by :func:`dynamics_jax.setpoints.feedforward_chunked` (the program the ramps
+    use). Same maths, two small compiled programs instead of a third RNEA (issue #15)."""
+    bw, damping, delay, compensate = _servo(plan_cfg, q.shape[1])
+    r, rd, rdd = (
+        np.asarray(x)
+        for x in servo_commands(
+            jnp.asarray(q),
+            jnp.asarray(qd),
+            jnp.asarray(qdd),
+            float(period),
+            jnp.asarray(bw),
+            damping,
+            delay,
+            compensate=compensate,
+            velocity_ff=velocity_ff,
+        )
+    )
+    tau = feedforward_chunked(model.mechanism, model.viscous, model.coulomb, q, qd, qdd)
+    return r, rd, rdd, tau, np.array(wrench, dtype=float)

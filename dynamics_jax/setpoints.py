@@ -17,6 +17,13 @@ the control rate; ``N`` samples over the period ``T``) becomes:
 
 Which rig's servo, rates and bus budget feed these is the bench's business
 (:func:`bench.setpoints.cycle_setpoints_for`).
+
+**Compiled programs** (start-up, issue #15): :func:`cycle_setpoints` is one program of the
+whole cycle (RNEA twice, the FFTs). A session plan already has the model's wrench along the
+motion (the GSE's output), so it uses two smaller ones instead: :func:`servo_commands` (the
+FFTs only) and :func:`feedforward_chunked`, which evaluates :func:`feedforward_force` in
+fixed blocks of :data:`FF_CHUNK` samples, so the cycle, both ramps and every ramp out a stop
+plans (any duration) run ONE compiled program, compiled before the axes are enabled.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from dynamics_jax.dynamics import base_wrench, joint_forces
 from dynamics_jax.mechanism import Mechanism
@@ -32,6 +40,9 @@ from dynamics_jax.rig_model import COULOMB_VELOCITY
 
 #: Harmonics with |1/H| above this gain are not compensated (noise, no gait content).
 MAX_COMPENSATION_GAIN = 4.0
+#: Samples per call of :func:`feedforward_force` in :func:`feedforward_chunked`: one compiled
+#: shape for every length (at most the dynamics' ``BLOCK``, so the program is the unblocked one).
+FF_CHUNK = 512
 
 
 def harmonic_frequencies(n_samples: int, period: float) -> jnp.ndarray:
@@ -71,6 +82,43 @@ def _feedforward(mech: Mechanism, viscous, coulomb, q, qd, qdd):
 def feedforward_force(mech: Mechanism, viscous, coulomb, q, qd, qdd):
     """``τ_ff (N, n)`` for any motion (ramps too): RNEA plus the model's friction ``(n,)``."""
     return _feedforward(mech, viscous, coulomb, q, qd, qdd)
+
+
+def feedforward_chunked(mech: Mechanism, viscous, coulomb, q, qd, qdd) -> np.ndarray:
+    """:func:`feedforward_force` of a ``(T, n)`` motion, any ``T``, as a numpy ``(T, n)``:
+    :data:`FF_CHUNK` samples per call (the last chunk padded by repeating its final sample,
+    the padding dropped), so every length runs the same compiled program."""
+    q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
+    T = q.shape[0]
+    pad = (-T) % FF_CHUNK
+    if pad:
+        q, qd, qdd = (np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in (q, qd, qdd))
+    viscous, coulomb = jnp.asarray(viscous), jnp.asarray(coulomb)
+    out = [
+        np.asarray(
+            feedforward_force(
+                mech,
+                viscous,
+                coulomb,
+                q[i : i + FF_CHUNK],
+                qd[i : i + FF_CHUNK],
+                qdd[i : i + FF_CHUNK],
+            )
+        )
+        for i in range(0, q.shape[0], FF_CHUNK)
+    ]
+    return np.concatenate(out)[:T] if out else np.zeros_like(q)
+
+
+@partial(jax.jit, static_argnames=("compensate", "velocity_ff"))
+def servo_commands(
+    q, qd, qdd, period, bandwidth_hz, damping, delay, compensate: bool = True, velocity_ff=False
+):
+    """The commands ``(r, ṙ, r̈)`` ``(N, n)`` of :func:`cycle_setpoints` alone (no dynamics):
+    :func:`servo_inverse` of the cycle, or the motion itself with ``compensate=False``."""
+    if compensate:
+        return servo_inverse(q, period, bandwidth_hz, damping, delay, velocity_ff)
+    return q, qd, qdd
 
 
 @partial(jax.jit, static_argnames=("compensate", "velocity_ff"))

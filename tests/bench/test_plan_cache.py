@@ -96,3 +96,15 @@ def test_a_loaded_plan_still_passes_the_preflight(computed_and_loaded, config, t
     plan_cache.store(tmp_path, entry.stem, arrays, stored["meta"])
     with pytest.raises(PreflightError, match="gait cycle"):
         _plan(config, truth, tmp_path)
+
+
+def test_the_predicted_wrench_is_the_models_along_the_desired_motion(computed_and_loaded, truth):
+    # planning takes it from the GSE's output instead of computing it again (issue #15)
+    from dynamics_jax.dynamics import base_wrench
+
+    _, first, second = computed_and_loaded
+    W = np.asarray(base_wrench(truth.mechanism, first.q_des, first.qd_des, first.qdd_des))
+    scale = float(np.abs(W).max())
+    for plan in (first, second):
+        np.testing.assert_allclose(plan.predicted, W, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_array_equal(plan.cycle.extra["pred_Fy"], plan.predicted[:, 1])
