@@ -14,9 +14,10 @@ and force limits of the cycle and its ramps, the bus budget) runs on the loaded 
 on computed ones, so a cached plan can never command the rig outside its configured limits.
 
 **Key** (:func:`plan_key`): SHA-256 of a canonical JSON of the rig configuration
-(``RigConfig.to_dict()``, so limits, rates, servo, drives), the model (``RigModel.to_dict()``:
-mechanism, friction, load cell), the mannequin (mass, height, sex), the period, the samples per
-cycle, the velocity feed-forward flag, and a fingerprint of the code that computes the arrays:
+(``RigConfig.to_dict()``, so limits, rates, servo, drives), the model (the mechanism's topology
+and every parameter array of it, the friction, the load cell: :func:`_model_payload`), the
+mannequin (mass, height, sex), the period, the samples per cycle, the velocity feed-forward
+flag, and a fingerprint of the code that computes the arrays:
 the source text of every ``dynamics_jax`` module, of ``bench/session.py``, ``bench/setpoints.py``,
 ``bench/records.py`` (the GSE's input components) and this module, and the versions of jax,
 jaxlib and numpy. **Invalidation**: any change of an input or of that code gives another key,
@@ -29,6 +30,7 @@ Files: ``<dir>/<key>.npz`` (NumPy arrays, ``allow_pickle=False``; ``meta`` a JSO
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -76,7 +78,7 @@ def plan_key(config, model, mannequin, period: float, n: int, velocity_ff: bool)
         "format": FORMAT,
         "code": code_fingerprint(),
         "rig": config.to_dict(),
-        "model": model.to_dict(),
+        "model": _model_payload(model),
         "mannequin": [mannequin.mass, mannequin.height, mannequin.sex],
         "period": float(period),
         "n": int(n),
@@ -84,6 +86,22 @@ def plan_key(config, model, mannequin, period: float, n: int, velocity_ff: bool)
     }
     text = json.dumps(payload, sort_keys=True, default=_jsonable)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _model_payload(model) -> dict:
+    """The rig model as the key sees it: the mechanism's topology (names, parents, joint types)
+    and every parameter array it computes with (its pytree leaves), then every other field of
+    the :class:`~dynamics_jax.RigModel` (friction, load cell, extra). Host arrays only, no JAX
+    operation: ``RigModel.to_dict()`` converts the mechanism body by body with ~100 small
+    JAX operations, 0.3 s of a warm start (issue #15)."""
+    mech = model.mechanism
+    leaves, topology = mech.tree_flatten()
+    out: dict = {"topology": topology, "leaves": [np.asarray(x) for x in leaves]}
+    for f in dataclasses.fields(model):
+        if f.name != "mechanism":
+            v = getattr(model, f.name)
+            out[f.name] = v if isinstance(v, dict) or v is None else np.asarray(v)
+    return out
 
 
 def _jsonable(x):

@@ -12,7 +12,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from dynamics_jax.setpoints import cycle_setpoints, feedforward_chunked, servo_commands
+from dynamics_jax.setpoints import (
+    FF_CHUNK,
+    cycle_setpoints,
+    feedforward_chunked,
+    servo_commands,
+)
 
 #: Bandwidth (Hz) assumed when the rig's servo bandwidth is unknown (nothing is compensated).
 UNKNOWN_BANDWIDTH = 1e3
@@ -68,8 +73,15 @@ def plan_setpoints_for(plan_cfg, model, q, qd, qdd, period, wrench, *, velocity_
     returned as ``W_pred``): the commands by :func:`dynamics_jax.setpoints.servo_commands`, the
     feed-forward by :func:`dynamics_jax.setpoints.feedforward_chunked` (the program the ramps
     use). Same maths, two small compiled programs instead of a third RNEA (issue #15)."""
+    r, rd, rdd = _commands(plan_cfg, q, qd, qdd, period, velocity_ff)
+    tau = feedforward_chunked(model.mechanism, model.viscous, model.coulomb, q, qd, qdd)
+    return r, rd, rdd, tau, np.array(wrench, dtype=float)
+
+
+def _commands(plan_cfg, q, qd, qdd, period, velocity_ff: bool):
+    """``(r, ṙ, r̈)`` numpy ``(N, n)``: the servo inverse of rig ``plan_cfg``'s drives."""
     bw, damping, delay, compensate = _servo(plan_cfg, q.shape[1])
-    r, rd, rdd = (
+    return tuple(
         np.asarray(x)
         for x in servo_commands(
             jnp.asarray(q),
@@ -83,5 +95,22 @@ def plan_setpoints_for(plan_cfg, model, q, qd, qdd, period, wrench, *, velocity_
             velocity_ff=velocity_ff,
         )
     )
-    tau = feedforward_chunked(model.mechanism, model.viscous, model.coulomb, q, qd, qdd)
-    return r, rd, rdd, tau, np.array(wrench, dtype=float)
+
+
+def plan_programs(plan_cfg, model, n_samples: int, period: float, *, velocity_ff: bool):
+    """``(feedforward, commands)``: calls that compile what the ramps' feed-forward and
+    :func:`plan_setpoints_for` run, on zeros of their shapes (for
+    :class:`bench.compile_ahead.CompileAhead`): the feed-forward chunk, the servo inverse of an
+    ``n_samples`` cycle."""
+    n = len(plan_cfg.joint_names)
+    mech = model.mechanism
+
+    def feedforward():
+        chunk = np.zeros((FF_CHUNK, n))
+        feedforward_chunked(mech, model.viscous, model.coulomb, chunk, chunk, chunk)
+
+    def commands():
+        z = np.zeros((n_samples, n))
+        _commands(plan_cfg, z, z, z, period, velocity_ff)
+
+    return feedforward, commands

@@ -108,3 +108,22 @@ def test_the_predicted_wrench_is_the_models_along_the_desired_motion(computed_an
     for plan in (first, second):
         np.testing.assert_allclose(plan.predicted, W, rtol=0, atol=1e-10 * scale)
         np.testing.assert_array_equal(plan.cycle.extra["pred_Fy"], plan.predicted[:, 1])
+
+
+def test_every_model_parameter_changes_the_key(config, truth):
+    # the key reads the mechanism's parameter arrays and the rig model's other fields directly
+    man = Mannequin.preset(MANNEQUIN)
+    base = plan_cache.plan_key(config, truth, man, PERIOD, 200, False)
+    mech = truth.mechanism
+    leaves, topology = mech.tree_flatten()
+    keys = set()
+    for i in range(len(leaves)):  # each parameter array of the mechanism, one entry nudged
+        nudged = list(leaves)
+        flat = np.asarray(leaves[i], dtype=float).copy().reshape(-1)
+        flat[-1] += 1e-9 * max(1.0, abs(flat[-1]))
+        nudged[i] = flat.reshape(np.shape(leaves[i]))
+        other = dataclasses.replace(truth, mechanism=type(mech).tree_unflatten(topology, nudged))
+        keys.add(plan_cache.plan_key(config, other, man, PERIOD, 200, False))
+    bias = dataclasses.replace(truth, load_cell_bias=np.asarray(truth.load_cell_bias) + 1e-6)
+    keys.add(plan_cache.plan_key(config, bias, man, PERIOD, 200, False))
+    assert base not in keys and len(keys) == len(leaves) + 1
