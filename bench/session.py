@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.compile_ahead import CompileAhead
 from bench.config import DEFAULT_MANNEQUIN, RigConfig
 from bench.errors import PreflightError, SessionError
 from bench.jax_cache import default_cache_dir, enable_compilation_cache
@@ -54,7 +53,7 @@ from bench.records import (
     WRENCH_NAMES,
     Setpoints,
 )
-from bench.setpoints import plan_programs, plan_setpoints_for
+from bench.setpoints import plan_setpoints_for
 from bench.stop import checkpoint
 from dynamics_jax.dynamics import GRAVITY
 from dynamics_jax.equivalence import nrmse
@@ -200,18 +199,12 @@ def plan_session(
         label = f"{label}, {joints_label}"
     velocity_ff = "velocity" in bus["feedforward"]
     t_cycle = np.arange(n) / config.control_rate
-    # the feed-forward chunk (every plan's) compiles meanwhile, and the servo inverse (a plan
-    # computed, not loaded) beside the reference and the GSE (bench/compile_ahead.py)
-    ff_ahead, servo_ahead = plan_programs(config, model, n, period, velocity_ff=velocity_ff)
-    ahead = CompileAhead([ff_ahead])
     key, cached = None, None
     if plan_cache is not None and joints is None:
         from bench import plan_cache as cache
 
         key = cache.plan_key(config, model, man, period, n, velocity_ff)
         cached = cache.load(plan_cache, key)
-    if cached is None:
-        ahead = CompileAhead([ahead.wait, servo_ahead])  # waits for (and so joins) the first
     if cached is not None:
         W_h, W, static_offset, q, qd, qdd, setpoints, gse_message = _cached_parts(
             cached, model, label, period, say, timings
@@ -221,7 +214,6 @@ def plan_session(
             config, model, man, label, period, n, joints, say, timings
         )
         q, qd, qdd, W_model, gse_message = _periodic_motion(model, period, t_ref, W, say, timings)
-        ahead.wait()
         setpoints = _setpoints(config, model, period, q, qd, qdd, W_model, timings, velocity_ff)
         if key is not None:
             from bench import plan_cache as cache
@@ -232,7 +224,6 @@ def plan_session(
                 plan_cache, key, arrays, {"gse_message": gse_message, "upper_mass": upper_mass}
             )
     cycle, W_pred = _checked_cycle(config, model, period, t_cycle, W, q, qd, qdd, setpoints)
-    ahead.wait()
     ff = _feedforward_of(model)
     ramp_time = config.ramp_cycles * period
     zeros = np.zeros(len(config.joint_names))

@@ -12,12 +12,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from dynamics_jax.setpoints import (
-    FF_CHUNK,
-    cycle_setpoints,
-    feedforward_chunked,
-    servo_commands,
-)
+from dynamics_jax.setpoints import cycle_setpoints, feedforward_chunked, servo_commands
 
 #: Bandwidth (Hz) assumed when the rig's servo bandwidth is unknown (nothing is compensated).
 UNKNOWN_BANDWIDTH = 1e3
@@ -95,22 +90,3 @@ def _commands(plan_cfg, q, qd, qdd, period, velocity_ff: bool):
             velocity_ff=velocity_ff,
         )
     )
-
-
-def plan_programs(plan_cfg, model, n_samples: int, period: float, *, velocity_ff: bool):
-    """``(feedforward, commands)``: calls that compile what the ramps' feed-forward and
-    :func:`plan_setpoints_for` run, on zeros of their shapes (for
-    :class:`bench.compile_ahead.CompileAhead`): the feed-forward chunk, the servo inverse of an
-    ``n_samples`` cycle."""
-    n = len(plan_cfg.joint_names)
-    mech = model.mechanism
-
-    def feedforward():
-        chunk = np.zeros((FF_CHUNK, n))
-        feedforward_chunked(mech, model.viscous, model.coulomb, chunk, chunk, chunk)
-
-    def commands():
-        z = np.zeros((n_samples, n))
-        _commands(plan_cfg, z, z, z, period, velocity_ff)
-
-    return feedforward, commands
