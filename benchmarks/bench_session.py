@@ -19,11 +19,15 @@
    sleeps (read, check, command, log, evaluation), the mock's (firmware, physics) is what is
    spent *inside* them (the clock advancing its devices), both over the loop's ticks only.
    Real-time runs cannot show this (a busy-waiting loop uses the whole tick whatever its work).
+5. **Start-up against a revision** (``--startup-against REV``, a short mode on its own): the
+   start-up of (1), this tree and REV alternately in fresh processes, cold then warm per round,
+   in the same environment; the medians and the ratio new/old in one run.
 
 Usage::
 
     python benchmarks/bench_session.py [--duration 60] [--soak 600] [--quick] [--relaxed]
     python benchmarks/bench_session.py --tick-cost [--against REV] [--rounds 3] [--seconds 12]
+    python benchmarks/bench_session.py --startup-against REV [--rounds 3]
 
 ``--quick`` (10 s runs, 60 s soak) is for a smoke run; the figures in the README come from the
 defaults. The small mannequin at T = 1.2 s is used: it fits the mock rig's joint limits at every
@@ -78,14 +82,27 @@ def children_rss_mb() -> float:
     return sum(rss_mb(k) for k in kids)
 
 
-def startup(cache: Path, label: str, plan_cache: bool = True) -> dict:
+#: ``torso-bench`` from the tree first on the path, saying on its first stderr line which tree
+#: that is (the start-up comparison checks it ran the tree it meant).
+TREE_CLI = [
+    sys.executable,
+    "-c",
+    "import sys, bench; print('tree=' + bench.__file__, file=sys.stderr, flush=True); "
+    "from bench.cli import main; sys.exit(main(sys.argv[1:]))",
+]
+
+
+def startup(cache: Path, label: str, plan_cache: bool = True, tree: Path | None = None) -> dict:
     """One fresh process: wall time from spawn to its first setpoint (1 cycle, no log).
-    ``plan_cache=False``: ``--no-plan-cache`` (the plan recomputed, only JAX's cache used)."""
+    ``plan_cache=False``: ``--no-plan-cache`` (the plan recomputed, only JAX's cache used).
+    ``tree``: run that checkout's ``bench`` (PYTHONPATH) instead of this one."""
     env = dict(os.environ, JAX_PLATFORMS="cpu")
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
     t0 = time.time()
     out = subprocess.run(
         [
-            *CLI,
+            *(CLI if tree is None else TREE_CLI),
             "session",
             "--mannequin",
             MANNEQUIN,
@@ -103,11 +120,15 @@ def startup(cache: Path, label: str, plan_cache: bool = True) -> dict:
         capture_output=True,
         text=True,
         env=env,
-        cwd=ROOT,
+        cwd=ROOT if tree is None else tree,
         timeout=900,
     )
     if out.returncode not in (0, 1) or not out.stdout.strip():
         raise RuntimeError(f"startup run failed: {out.stderr[-2000:]}")
+    if tree is not None:
+        ran = out.stderr.splitlines()[0].removeprefix("tree=")
+        if Path(ran).resolve().parents[1] != tree.resolve():
+            raise RuntimeError(f"start-up run of {tree} imported {ran}")
     s = json.loads(out.stdout)
     st = s["startup_s"]
     res = {
@@ -120,6 +141,67 @@ def startup(cache: Path, label: str, plan_cache: bool = True) -> dict:
     print(
         f"start-up ({label}): first setpoint {res['first_setpoint_s']:.1f} s after launch "
         f"(plan {st['plan_s']:.1f} s, GSE {st['gse_s']:.1f} s, connect {st['connect_s']:.1f} s)"
+    )
+    return res
+
+
+def startup_against(against: str, rounds: int) -> dict:
+    """Start-up of this tree against the revision ``against`` (a temporary git worktree), in
+    fresh processes, alternately, in the same environment (same packages): per round a cold
+    start of each (its own empty cache folder) and a warm one (both caches filled by the cold
+    one; the plan cache hit). Medians of the first setpoint and the ratios new/old."""
+    import statistics
+
+    tmp = Path(tempfile.mkdtemp(prefix="tb-startup-ab-"))
+    old = tmp / "old"
+    subprocess.run(
+        ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(old), against],
+        check=True,
+    )
+    trees = {"old": old, "new": ROOT}
+    runs: dict[str, dict[str, list[dict]]] = {k: {"cold": [], "warm": []} for k in trees}
+    load = [os.getloadavg()]
+    try:
+        for k in range(rounds):
+            for label, tree in trees.items():
+                cache = tmp / f"cache-{label}-{k}"
+                for start in ("cold", "warm"):
+                    r = startup(cache, f"{label} tree, {start}, round {k + 1}", tree=tree)
+                    runs[label][start].append(r)
+        load.append(os.getloadavg())
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)])
+        shutil.rmtree(tmp, ignore_errors=True)
+    med = {
+        label: {s: statistics.median(r["first_setpoint_s"] for r in rs) for s, rs in by.items()}
+        for label, by in runs.items()
+    }
+    res = {
+        "against": against,
+        "against_commit": subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", against],
+            capture_output=True,
+            text=True,
+        ).stdout.strip(),
+        "commit": commit(),
+        "rounds": rounds,
+        "first_setpoint_s_median": med,
+        "ratio_new_over_old": {s: med["new"][s] / med["old"][s] for s in ("cold", "warm")},
+        "load_average_start_end": load,
+        "runs": runs,
+    }
+    print(
+        "start-up, median of {n}: cold {oc:.1f} s ({rev}) -> {nc:.1f} s (this tree), warm "
+        "{ow:.2f} -> {nw:.2f} s; load average {l0:.1f} -> {l1:.1f}".format(
+            n=rounds,
+            rev=res["against_commit"],
+            oc=med["old"]["cold"],
+            nc=med["new"]["cold"],
+            ow=med["old"]["warm"],
+            nw=med["new"]["warm"],
+            l0=load[0][0],
+            l1=load[-1][0],
+        )
     )
     return res
 
@@ -444,9 +526,22 @@ def main() -> int:
     ap.add_argument("--against", default=TICK_COST_REFERENCE, help="git revision to compare")
     ap.add_argument("--rounds", type=int, default=3, help="tick cost: runs per tree (3)")
     ap.add_argument("--seconds", type=float, default=12.0, help="tick cost: s per run (12)")
+    ap.add_argument(
+        "--startup-against",
+        metavar="REV",
+        help="only the start-up, this tree against git revision REV (alternating fresh "
+        "processes, --rounds of each, cold and warm); kept in session.json's startup_against",
+    )
     args = ap.parse_args()
     if args.tick_cost:
         return tick_cost_main(args.against, args.rounds, args.seconds)
+    if args.startup_against:
+        res = startup_against(args.startup_against, args.rounds)
+        results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
+        results.setdefault("startup_against", {})[args.startup_against] = res
+        RESULTS.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        print(f"wrote {RESULTS} (startup_against)")
+        return 0
     global RELAX
     if args.relaxed:
         RELAX = 0.1
