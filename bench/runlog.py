@@ -23,6 +23,11 @@ interpreter lock against the 1 kHz loop (up to a switch interval each time the l
 back) and was the largest remaining cause of missed deadlines (docs/session.md). A crash of the
 session process loses nothing the writer has received: it sees the end of its input and writes
 everything out.
+
+The writer's start (a Python interpreter importing numpy and python-can) is on the way to a
+session's first setpoint; a :class:`StandbyWriter` starts it ahead (``python -m bench.runlog
+--standby``: imports done, then waiting for one line ``DIR<TAB>CAN_NAME`` on its input), so it
+starts beside the session's planning and :class:`RunLog` only hands it the folder (issue #15).
 """
 
 from __future__ import annotations
@@ -109,6 +114,49 @@ _PIPE_BYTES = 1 << 20  # Linux's default ceiling for F_SETPIPE_SZ: ~1 s of a 1 k
 _F_SETPIPE_SZ = 1031
 
 
+class StandbyWriter:
+    """A run log's writer process started ahead of its :class:`RunLog` (module docstring).
+
+    :meth:`discard` ends it if no run log took it (it also ends by itself when this process
+    does: its input closes)."""
+
+    def __init__(self) -> None:
+        self._proc: subprocess.Popen | None = subprocess.Popen(
+            [sys.executable, "-m", "bench.runlog", "--standby"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+
+    def take(self) -> subprocess.Popen | None:
+        """The process, for one :class:`RunLog` (None once taken, or if it has already died)."""
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is not None:
+            _close_pipes(proc)
+            return None
+        return proc
+
+    def discard(self) -> None:
+        """End the process if no run log took it (its input closed: it exits at once)."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        with contextlib.suppress(OSError):
+            proc.stdin.close()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        _close_pipes(proc)
+
+
+def _close_pipes(proc: subprocess.Popen) -> None:
+    for pipe in (proc.stdin, proc.stdout, proc.stderr):
+        with contextlib.suppress(OSError):
+            pipe.close()
+
+
 class RunLog:
     """Incremental writer for one run (see the module docstring).
 
@@ -127,7 +175,9 @@ class RunLog:
         meta: Mapping | None = None,
         after_close: Callable[[Path], dict | None] | None = None,
         overwrite: bool = True,
+        writer: StandbyWriter | None = None,
     ):
+        # writer: a writer process started ahead (StandbyWriter), else one is started here
         # overwrite=True by default for API callers; the CLI refuses a non-empty --log first
         self.dir = check_log_dir(directory, overwrite)
         # run after a close with a summary, e.g. bench.mcap_log.write_mcap_safely (run.mcap)
@@ -154,12 +204,22 @@ class RunLog:
         self._pending = bytearray()  # batches the pipe did not take yet
         self._error: str | None = None
         self._closed = False
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "bench.runlog", str(self.dir), self.can_path.name],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-        )
+        target = f"{self.dir}\t{self.can_path.name}"
+        proc = writer.take() if writer is not None and "\n" not in target else None
+        if proc is not None:  # started ahead: tell it where to write (it opens the files)
+            try:
+                proc.stdin.write(target.encode() + b"\n")
+                proc.stdin.flush()
+            except OSError:  # it has gone: start one here (the error would only be its loss)
+                proc = None
+        if proc is None:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "bench.runlog", str(self.dir), self.can_path.name],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+            )
+        self._proc = proc
         # Wait until it has started (imports, files open): its start-up then never competes
         # with the control loop for the CPU.
         if self._proc.stdout.readline() != b"ready\n":
@@ -390,7 +450,16 @@ if __name__ == "__main__":  # the writer process of a RunLog
     for _sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(_sig, signal.SIG_IGN)
     try:
-        _write_log(Path(sys.argv[1]), sys.argv[2], sys.stdin.buffer, sys.stdout.buffer)
+        if sys.argv[1] == "--standby":  # started ahead (StandbyWriter): imports now, then wait
+            import can  # noqa: F401 - what _write_log needs, imported before the folder comes
+
+            line = sys.stdin.buffer.readline()
+            if not line:
+                sys.exit(0)  # discarded: no run log took it
+            folder, can_name = line.decode().rstrip("\n").rsplit("\t", 1)
+        else:
+            folder, can_name = sys.argv[1], sys.argv[2]
+        _write_log(Path(folder), can_name, sys.stdin.buffer, sys.stdout.buffer)
     except Exception as exc:
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
         sys.exit(1)

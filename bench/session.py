@@ -565,8 +565,12 @@ def run_session(
     can_format: str = "asc",
     figures: bool = True,
     phase: Callable[[str], None] | None = None,
+    log_writer=None,
 ) -> dict:
     """Connect, stream, evaluate; returns the summary (also ``log_dir/summary.json``).
+
+    ``log_writer``: a :class:`bench.runlog.StandbyWriter` started before planning, for the
+    run log (its start then overlaps planning); None starts the writer when the log opens.
 
     ``on_connect(rig)`` runs once connected (tests inject faults through ``rig.mock``).
     ``phase(line)``: told when the axes are enabled and when the ramp out begins.
@@ -591,6 +595,7 @@ def run_session(
             can_format=can_format,
             figures=figures,
             phase=phase,
+            log_writer=log_writer,
         )
 
 
@@ -607,6 +612,7 @@ def _run_session(
     can_format,
     figures,
     phase,
+    log_writer=None,
 ) -> dict:
     from firmware_iface.clock import WallClock
 
@@ -630,6 +636,7 @@ def _run_session(
             on_connect,
             can_format,
             phase,
+            log_writer,
         )
     finally:
         if learner is not None:
@@ -678,7 +685,17 @@ def _expected_ticks(plan: SessionPlan) -> int:
 
 
 def _stream(
-    plan, clock, log_dir, rig_options, learner, monitor, startup, on_connect, can_format, phase
+    plan,
+    clock,
+    log_dir,
+    rig_options,
+    learner,
+    monitor,
+    startup,
+    on_connect,
+    can_format,
+    phase,
+    log_writer=None,
 ):
     """Connect, open the log, run ``ramp in → cycles → ramp out``; ``(record, log, mock
     stats)``. ``startup`` gains the connect and first-setpoint times. A stop before enabling
@@ -703,7 +720,7 @@ def _stream(
             if on_connect is not None:
                 on_connect(rig)
             if log_dir is not None:
-                log = _open_log(plan, log_dir, _extra_names(plan), can_format)
+                log = _open_log(plan, log_dir, _extra_names(plan), can_format, log_writer)
             record = lifecycle.run_blocks(
                 rig,
                 _cycle_blocks(plan, learner),
@@ -730,7 +747,7 @@ def _stream(
     return record, log, mock_stats
 
 
-def _open_log(plan: SessionPlan, log_dir, extra_names, can_format: str):
+def _open_log(plan: SessionPlan, log_dir, extra_names, can_format: str, writer=None):
     """The session's :class:`~bench.runlog.RunLog` (its metadata: rate, joints, cycle, model)."""
     from bench.mcap_log import write_mcap_safely
     from bench.records import sample_columns
@@ -743,6 +760,7 @@ def _open_log(plan: SessionPlan, log_dir, extra_names, can_format: str):
         after_close=write_mcap_safely,  # run.mcap beside the native files
         flush_rows=max(1, int(cfg.control_rate / 20)),
         can_format=can_format,
+        writer=writer,
         meta={
             "rate": cfg.control_rate,
             "joints": list(cfg.joint_names),

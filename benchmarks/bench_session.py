@@ -20,8 +20,8 @@
    spent *inside* them (the clock advancing its devices), both over the loop's ticks only.
    Real-time runs cannot show this (a busy-waiting loop uses the whole tick whatever its work).
 5. **Start-up against a revision** (``--startup-against REV``, a short mode on its own): the
-   start-up of (1), this tree and REV alternately in fresh processes, cold then warm per round,
-   in the same environment; the medians and the ratio new/old in one run.
+   start-up of (1), this tree and REV alternately in fresh processes, cold, warm and warm with
+   ``--log`` per round, in the same environment; the medians and the ratio new/old in one run.
 
 Usage::
 
@@ -92,10 +92,17 @@ TREE_CLI = [
 ]
 
 
-def startup(cache: Path, label: str, plan_cache: bool = True, tree: Path | None = None) -> dict:
+def startup(
+    cache: Path,
+    label: str,
+    plan_cache: bool = True,
+    tree: Path | None = None,
+    log: Path | None = None,
+) -> dict:
     """One fresh process: wall time from spawn to its first setpoint (1 cycle, no log).
     ``plan_cache=False``: ``--no-plan-cache`` (the plan recomputed, only JAX's cache used).
-    ``tree``: run that checkout's ``bench`` (PYTHONPATH) instead of this one."""
+    ``tree``: run that checkout's ``bench`` (PYTHONPATH) instead of this one. ``log``: with
+    ``--log DIR`` (the run log's writer process starts before the first setpoint)."""
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
@@ -116,6 +123,7 @@ def startup(cache: Path, label: str, plan_cache: bool = True, tree: Path | None 
             str(cache),
             "--json",
             *(() if plan_cache else ("--no-plan-cache",)),
+            *(() if log is None else ("--log", str(log))),
         ],
         capture_output=True,
         text=True,
@@ -148,8 +156,9 @@ def startup(cache: Path, label: str, plan_cache: bool = True, tree: Path | None 
 def startup_against(against: str, rounds: int) -> dict:
     """Start-up of this tree against the revision ``against`` (a temporary git worktree), in
     fresh processes, alternately, in the same environment (same packages): per round a cold
-    start of each (its own empty cache folder) and a warm one (both caches filled by the cold
-    one; the plan cache hit). Medians of the first setpoint and the ratios new/old."""
+    start of each (its own empty cache folder), a warm one (both caches filled by the cold
+    one; the plan cache hit) and a warm one with ``--log`` (the run log's writer process).
+    Medians of the first setpoint and the ratios new/old."""
     import statistics
 
     tmp = Path(tempfile.mkdtemp(prefix="tb-startup-ab-"))
@@ -159,14 +168,16 @@ def startup_against(against: str, rounds: int) -> dict:
         check=True,
     )
     trees = {"old": old, "new": ROOT}
-    runs: dict[str, dict[str, list[dict]]] = {k: {"cold": [], "warm": []} for k in trees}
+    starts = ("cold", "warm", "warm_log")
+    runs: dict[str, dict[str, list[dict]]] = {k: {s: [] for s in starts} for k in trees}
     load = [os.getloadavg()]
     try:
         for k in range(rounds):
             for label, tree in trees.items():
                 cache = tmp / f"cache-{label}-{k}"
-                for start in ("cold", "warm"):
-                    r = startup(cache, f"{label} tree, {start}, round {k + 1}", tree=tree)
+                for start in starts:
+                    log = tmp / f"log-{label}-{k}" if start == "warm_log" else None
+                    r = startup(cache, f"{label} tree, {start}, round {k + 1}", tree=tree, log=log)
                     runs[label][start].append(r)
         load.append(os.getloadavg())
     finally:
@@ -186,19 +197,22 @@ def startup_against(against: str, rounds: int) -> dict:
         "commit": commit(),
         "rounds": rounds,
         "first_setpoint_s_median": med,
-        "ratio_new_over_old": {s: med["new"][s] / med["old"][s] for s in ("cold", "warm")},
+        "ratio_new_over_old": {s: med["new"][s] / med["old"][s] for s in starts},
         "load_average_start_end": load,
         "runs": runs,
     }
     print(
         "start-up, median of {n}: cold {oc:.1f} s ({rev}) -> {nc:.1f} s (this tree), warm "
-        "{ow:.2f} -> {nw:.2f} s; load average {l0:.1f} -> {l1:.1f}".format(
+        "{ow:.2f} -> {nw:.2f} s, warm with --log {ol:.2f} -> {nl:.2f} s; load average {l0:.1f} "
+        "-> {l1:.1f}".format(
             n=rounds,
             rev=res["against_commit"],
             oc=med["old"]["cold"],
             nc=med["new"]["cold"],
             ow=med["old"]["warm"],
             nw=med["new"]["warm"],
+            ol=med["old"]["warm_log"],
+            nl=med["new"]["warm_log"],
             l0=load[0][0],
             l1=load[-1][0],
         )

@@ -140,13 +140,21 @@ def run(args: argparse.Namespace) -> int:
     from bench.runlog import check_log_dir
 
     check_log_dir(args.log, args.overwrite)  # before anything runs: never lose an earlier run
+    writer = None
+    if args.log is not None:  # the log's writer process starts beside planning (issue #15)
+        from bench.runlog import StandbyWriter
+
+        writer = StandbyWriter()
     with stop.guard():
         try:
-            return _run(args)
+            return _run(args, writer)
         except stop.SessionCancelled as exc:
             _record_cancel(args.log, exc)
             print(f"torso-bench: {exc}", file=sys.stderr)
             return exc.exit_status
+        finally:
+            if writer is not None:
+                writer.discard()  # a no-op once the run log took it
 
 
 def _record_cancel(log: Path | None, exc) -> None:
@@ -163,7 +171,7 @@ def _record_cancel(log: Path | None, exc) -> None:
         print(f"torso-bench: cannot write {log / 'summary.json'}: {err}", file=sys.stderr)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, writer=None) -> int:
     from bench.jax_dispatch import use_synchronous_dispatch
 
     use_synchronous_dispatch()  # before JAX starts: the in-process mock's 1 kHz physics calls
@@ -199,7 +207,7 @@ def _run(args: argparse.Namespace) -> int:
         joints_label=f"motion {args.motion}",
         plan_cache=None if args.no_plan_cache else default_plan_cache_dir(cache_dir),
     )
-    summary = _stream(args, plan, truth, opts)
+    summary = _stream(args, plan, truth, opts, writer)
     return _report(args, summary, calibration_line)
 
 
@@ -296,7 +304,7 @@ def _model(args: argparse.Namespace, config):
     return model, source, line
 
 
-def _stream(args: argparse.Namespace, plan, truth, opts: dict) -> dict:
+def _stream(args: argparse.Namespace, plan, truth, opts: dict, writer=None) -> dict:
     """Run the plan on the rig with its clock, the progress display and the injections;
     returns the summary (rewritten with the injections applied, when any)."""
     from bench.injection import scheduler
@@ -328,6 +336,7 @@ def _stream(args: argparse.Namespace, plan, truth, opts: dict) -> dict:
             live=bar.line,
             phase=bar.line,
             can_format=args.can_log,
+            log_writer=writer,
         )
     if applied is not None:
         summary["injections"] = applied
