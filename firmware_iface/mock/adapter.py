@@ -6,8 +6,10 @@ A :class:`~firmware_iface.mock.MockRig` built with ``can="virtual"`` registers i
 ``interface="socketcan", channel="can0"`` opens one to the real rig. The entry point is declared
 in pyproject (``[project.entry-points."can.interface"]``), the way python-can plugins are.
 
-Underneath it is a python-can ``virtual`` bus on the rig's channel; sends fail with
-``can.CanOperationError`` while the rig's bus is bus-off (an injected fault), as a real
+Underneath it is the rig's in-process channel (:mod:`firmware_iface.mock.channel`: the frames'
+bytes go straight into the rig's receive queue and come back from the rig's transmissions, with
+python-can ``virtual``'s semantics but none of its per-frame locks and deep copies); sends fail
+with ``can.CanOperationError`` while the rig's bus is bus-off (an injected fault), as a real
 controller's do.
 """
 
@@ -23,51 +25,6 @@ MockRig = Any
 
 #: channel -> the in-process rig serving it (weak: a closed, dropped rig disappears)
 _RIGS: weakref.WeakValueDictionary[str, Any] = weakref.WeakValueDictionary()
-
-
-class CopyMessage(can.Message):
-    """A ``can.Message`` whose deep copy is a plain field-by-field copy (the mock's hot path).
-
-    python-can's ``virtual`` bus deep-copies every frame it delivers; ``Message.__deepcopy__``
-    goes through ``copy.deepcopy`` for the channel and the data (a quarter of the mock's cycle
-    on the 2-core machine). Here the channel is immutable (``str``/``int``/``None``) and the data
-    is copied as a fresh ``bytearray``: the receiver gets an equal, independent plain
-    ``can.Message``, as before.
-    """
-
-    __slots__ = ()
-
-    def __deepcopy__(self, memo) -> can.Message:
-        return can.Message(
-            timestamp=self.timestamp,
-            arbitration_id=self.arbitration_id,
-            is_extended_id=self.is_extended_id,
-            is_remote_frame=self.is_remote_frame,
-            is_error_frame=self.is_error_frame,
-            channel=self.channel,
-            dlc=self.dlc,
-            data=bytearray(self.data),
-            is_fd=self.is_fd,
-            is_rx=self.is_rx,
-            bitrate_switch=self.bitrate_switch,
-            error_state_indicator=self.error_state_indicator,
-        )
-
-
-def copy_message(msg: can.Message, timestamp: float) -> CopyMessage:
-    return CopyMessage(
-        timestamp=timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id,
-        is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame,
-        channel=msg.channel if isinstance(msg.channel, str | int) else None,
-        dlc=msg.dlc,
-        data=msg.data,
-        is_fd=msg.is_fd,
-        bitrate_switch=msg.bitrate_switch,
-        error_state_indicator=msg.error_state_indicator,
-    )
 
 
 def register(channel: str, rig: MockRig) -> None:
@@ -101,8 +58,10 @@ class MockAdapter(can.BusABC):
     def __init__(self, channel: str, rig: MockRig | None = None, **kwargs) -> None:
         channel = str(channel)
         self._rig = rig if rig is not None else rig_on(channel)
-        self._inner = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        self.channel_info = f"mock rig adapter on virtual channel {channel!r}"
+        self._channel = self._rig.can_link
+        self._inbox = self._channel.attach()
+        self._open = True
+        self.channel_info = f"mock rig adapter on in-process channel {channel!r}"
         kwargs.pop("bitrate", None)  # a software bus: the rig simulates its own bit rate
         super().__init__(channel=channel, **kwargs)
         self._rig._host_buses.append(self)
@@ -113,16 +72,32 @@ class MockAdapter(can.BusABC):
         return self._rig
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self._open:
+            raise can.CanOperationError("mock CAN adapter: send on a bus that was shut down")
         if self._rig.faults.bus_off:
             raise can.CanOperationError("mock CAN adapter: transmit failed, controller is bus-off")
-        self._inner.send(copy_message(msg, msg.timestamp), timeout)
+        self._channel.from_host(self._inbox, msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv``; without filters (the host's loop) one deque pop, no wrapper calls."""
+        if self._filters is None and self._open:
+            frames = self._inbox.frames
+            if frames:
+                return frames.popleft()
+            if timeout is not None and timeout <= 0:
+                return None
+        return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None):
-        return self._inner.recv(timeout), False
+        if not self._open:
+            raise can.CanOperationError("mock CAN adapter: receive on a bus that was shut down")
+        return self._inbox.get(timeout), False
 
     def shutdown(self) -> None:
         super().shutdown()
-        self._inner.shutdown()
+        if self._open:
+            self._open = False
+            self._channel.detach(self._inbox)
 
     @property
     def state(self) -> can.BusState:

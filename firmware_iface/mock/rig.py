@@ -37,7 +37,8 @@ from firmware_iface.drives import DriveSettings, profile, resolve
 from firmware_iface.firmware import DriveMode, FirmwareConfig, Measured
 from firmware_iface.loadcell import FULL_SCALE, encode_frame
 from firmware_iface.mock import adapter
-from firmware_iface.mock.adapter import CopyMessage, MockAdapter
+from firmware_iface.mock.adapter import MockAdapter
+from firmware_iface.mock.channel import RigChannel
 from firmware_iface.mock.faults import Faults
 from firmware_iface.mock.netft import MockNetFT
 from firmware_iface.mock.physics import LoadCellModel, Plant, ServoConfig
@@ -63,8 +64,28 @@ def _load_truth(truth):
     return RigModel.load(Path(truth))
 
 
+class _ChannelPort:
+    """Rig side of the in-process channel (:mod:`firmware_iface.mock.channel`): what the host
+    adapters sent, and the rig's frames handed to every host, stamped with the rig's time
+    (simulated, or ``time.time()`` in real time, as a USB adapter stamps its receptions)."""
+
+    def __init__(self, link: RigChannel, stamp_sim: bool) -> None:
+        self.link = link
+        self.stamp_sim = stamp_sim
+        self.poll = link.rig_receive
+
+    def send(self, msg: can.Message, t: float) -> None:
+        self.link.from_rig(msg, t if self.stamp_sim else time.time())
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.link.close()
+
+
 class _BusPort:
-    """Rig side of a python-can bus (virtual in-process, or any interface the rig opens)."""
+    """Rig side of a python-can bus the rig opens itself (any interface and channel)."""
 
     def __init__(self, bus: can.BusABC, stamp_sim: bool) -> None:
         self.bus = bus
@@ -77,7 +98,7 @@ class _BusPort:
         return out
 
     def send(self, msg: can.Message, t: float) -> None:
-        m = CopyMessage(
+        m = can.Message(
             arbitration_id=msg.arbitration_id,
             data=msg.data,
             dlc=msg.dlc,
@@ -299,9 +320,8 @@ class MockRig:
         slcan pty, or any python-can interface the rig opens itself; sets ``can_channel``."""
         if can == "virtual":
             self.can_channel = channel or f"torso-mock-{next(_ids)}"
-            port = _BusPort(
-                can_module_bus("virtual", self.can_channel, preserve_timestamps=True), self._sim
-            )
+            self.can_link = RigChannel(self.can_channel)  # the host adapters' side: adapter.py
+            port = _ChannelPort(self.can_link, self._sim)
             adapter.register(self.can_channel, self)  # reachable as interface="torso_mock"
             return port
         if can == "slcan":
