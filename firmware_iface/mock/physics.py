@@ -154,10 +154,12 @@ class Plant:
     friction included; 0 for a braked axis; NumPy copies) and ``wrench`` (true base wrench at O,
     O's axes, a 6-tuple of floats).
 
-    The step: for an RPPP (every catalog design and its truth) the Python-float
-    :class:`~firmware_iface.mock.rppp_step.RpppStep` (same equations, no JAX dispatch; tested
-    against the compiled step); for any other 4-joint truth the compiled JAX :func:`make_step`.
-    ``jax_step=True`` forces the JAX step (tests compare the two).
+    The step: for an RPPP (every catalog design and its truth) the
+    :class:`~firmware_iface.mock.rppp_step.RpppStep` equations (no JAX dispatch; tested
+    against the compiled JAX step), compiled with numba
+    (:mod:`~firmware_iface.mock.rppp_kernel`, bit-for-bit the Python-float step in the tests);
+    for any other 4-joint truth the compiled JAX :func:`make_step`. ``jax_step=True`` forces
+    the JAX step, ``python_step=True`` the Python-float one (tests compare the three).
     """
 
     def __init__(
@@ -168,6 +170,7 @@ class Plant:
         substeps: int = 4,
         q0: Sequence[float] | None = None,
         jax_step: bool = False,
+        python_step: bool = False,
     ) -> None:
         self.truth = truth
         self.mech = truth.mechanism
@@ -195,7 +198,12 @@ class Plant:
                 self.mech, self.dt, self._substeps, self.omega, self.zeta, self.tmax,
                 self.visc, self.coul, COULOMB_VELOCITY,
             )  # fmt: skip
-            self._step = fast.step
+            if python_step:
+                self._step = fast.step
+            else:  # the same tick compiled (numba; imported here: only a rig needs it)
+                from firmware_iface.mock.rppp_kernel import CompiledRpppStep
+
+                self._step = CompiledRpppStep(fast).step
         else:
             compiled = compiled_step(self.dt, self._substeps, self.mech, self._params, 5 * n)
             self._step = functools.partial(self._jax_step, compiled)

@@ -1,10 +1,13 @@
-"""The mock's Python-float RPPP step (firmware_iface/mock/rppp_step.py) is today's physics.
+"""The mock's RPPP step (firmware_iface/mock/rppp_step.py, and its numba-compiled twin
+rppp_kernel.py that the rig runs) is today's physics.
 
 Three levels: its single-sample model (M, τ, W) equals dynamics_jax's equations on the catalog
 truths and on an RPPP with arbitrary placements and axes; one tick equals the compiled JAX
 step (physics.make_step) in every branch (tracking, force saturation, braked axes, a
 feed-forward); a whole Plant run (transport delay, 1500 ticks) follows the same trajectory as the
-JAX plant. A truth of another topology falls back to the JAX step.
+JAX plant. The compiled tick equals the Python-float tick bit for bit (same operations in the
+same order, no fastmath) on every truth and branch. A truth of another topology falls back to
+the JAX step.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dynamics_jax import RigModel, base_wrench, joint_forces, mass_matrix, mechanisms
-from firmware_iface.mock import physics, rppp_step
+from firmware_iface.mock import physics, rppp_kernel, rppp_step
 from firmware_iface.mock.truth import default_truth
 
 SERVO = physics.ServoConfig()
@@ -96,9 +99,12 @@ def jax_step():
     ],
     ids=lambda c: c[0],
 )
-def test_one_tick_equals_the_compiled_jax_step(jax_step, case):
+@pytest.mark.parametrize("impl", ["python", "numba"])
+def test_one_tick_equals_the_compiled_jax_step(jax_step, case, impl):
     _, r, v, on = case
     fast = _fast(TRUTHS["skewed"])
+    if impl == "numba":
+        fast = rppp_kernel.CompiledRpppStep(fast)
     q, qd = [0.01, 0.02, 0.0, -0.01], [0.3, -0.2, 0.1, 0.05]
     r = [ri if o else qi for ri, qi, o in zip(r, q, on, strict=True)]  # as Plant.tick does
     want = jax_step([*q, *qd, *r, *v, *on])
@@ -106,6 +112,45 @@ def test_one_tick_equals_the_compiled_jax_step(jax_step, case):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
     if case[0] == "saturating":  # the branch is really taken: τ at the limit
         assert np.max(np.abs(got[12:16]) / SERVO.force_limit) > 0.99
+
+
+Z4, ON = [0.0] * 4, [1] * 4
+CASES = [  # (q, q̇, r, v, on): tracking, saturating, braked rows, feed-forward, fast q̇
+    ([0.01, 0.02, 0.0, -0.01], [0.3, -0.2, 0.1, 0.05], [0.02, 0.01, -0.005, 0.01], Z4, ON),
+    ([0.01, 0.02, 0.0, -0.01], [0.3, -0.2, 0.1, 0.05], [1.0, 0.3, 0.2, -0.3], Z4, ON),
+    ([0.4, -0.03, 0.01, 0.02], Z4, [0.4, 0.01, 0.01, 0.0], Z4, [0, 1, 0, 1]),
+    ([0.2, 0, 0, 0], [1.5, 0.4, -0.3, 0.2], [0.5, 0, 0, 0], [0.3, -0.1, 0.05, 0.2], [1, 0, 0, 0]),
+    ([-1.2, 0.05, -0.04, 0.03], [-2.0, 1.0, 0.5, -0.8], [-1.0, 0.0, 0.0, 0.0], Z4, ON),
+]
+
+
+@pytest.mark.parametrize("name", list(TRUTHS))
+def test_compiled_tick_is_the_python_tick_bit_for_bit(name):
+    py = _fast(TRUTHS[name])
+    nb = rppp_kernel.CompiledRpppStep(py)
+    for q, qd, r, v, on in CASES:
+        r = [ri if o else qi for ri, qi, o in zip(r, q, on, strict=True)]
+        got, want = nb.step(q, qd, r, v, on), py.step(q, qd, r, v, on)
+        assert got == want  # tuples of floats: every bit
+        assert all(type(x) is float for part in got for x in part)
+
+
+def test_plant_compiled_and_python_runs_are_identical():
+    """A whole Plant run (transport delay, saturating jumps, brakes) with the rig's default
+    compiled tick and with the Python-float tick: the same trajectory, every bit."""
+    truth = TRUTHS["skewed"]
+    servo = physics.ServoConfig(delay_s=0.002)
+    nb = physics.Plant(truth, servo, q0=[0.05, 0.0, 0.01, 0.0])
+    py = physics.Plant(truth, servo, q0=[0.05, 0.0, 0.01, 0.0], python_step=True)
+    assert isinstance(nb._step.__self__, rppp_kernel.CompiledRpppStep)
+    assert isinstance(py._step.__self__, rppp_step.RpppStep)
+    for k in range(600):
+        s = np.sin(2 * np.pi * 3.0 * k * 1e-3)
+        target = [0.8, 0.2, 0.1, 0.2] if k % 200 == 0 else [0.1 * s, 0.04 * s, 0.01 * s, 0.0]
+        on = [True, k < 300 or k > 400, True, k < 500]
+        for p in (nb, py):
+            p.tick(target, [0.2 * s, 0.0, 0.0, 0.0], on)
+        assert (nb._q, nb._qd, nb._tau, nb.wrench) == (py._q, py._qd, py._tau, py.wrench)
 
 
 def test_plant_run_follows_the_jax_plant():
