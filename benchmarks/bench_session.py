@@ -243,7 +243,9 @@ def slcan_run(rate: float, duration: float, relaxed: bool) -> dict:
                 break
         toml = Path(tempfile.mkdtemp()) / "slcan.toml"
         text = (ROOT / "examples" / "rig.toml").read_text()
-        text = text.replace('interface = "socketcan"', 'interface = "slcan"')
+        # slcan_fast: the batched reader (python-can's `slcan` reads a byte per system call and
+        # blocks 1 ms in every empty recv: it cannot hold 1 kHz, docs/mock_rig.md)
+        text = text.replace('interface = "socketcan"', 'interface = "slcan_fast"')
         text = text.replace('channel = "can0"', f'channel = "{paths["CAN_CHANNEL"]}"')
         text = text.replace('url = "/dev/ttyUSB0"', f'url = "{paths["LOAD_CELL"]}"')
         toml.write_text(text)

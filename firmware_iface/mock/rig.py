@@ -21,6 +21,7 @@ import gc
 import itertools
 import math
 import os
+import select
 import threading
 import time
 import tty
@@ -73,6 +74,7 @@ class _ChannelPort:
         self.link = link
         self.stamp_sim = stamp_sim
         self.poll = link.rig_receive
+        self.wait_fd: int | None = None  # in-process: no descriptor to wait on
 
     def send(self, msg: can.Message, t: float) -> None:
         self.link.from_rig(msg, t if self.stamp_sim else time.time())
@@ -90,6 +92,7 @@ class _BusPort:
     def __init__(self, bus: can.BusABC, stamp_sim: bool) -> None:
         self.bus = bus
         self.stamp_sim = stamp_sim
+        self.wait_fd: int | None = None  # polled at every cycle and wire event
 
     def poll(self) -> list[can.Message]:
         out = []
@@ -136,6 +139,7 @@ class _SlcanPort:
         tty.setraw(self.slave)  # no echo, no line editing: a serial line, not a terminal
         self.path = os.ttyname(self.slave)
         self.adapter = SlcanAdapter(self.master)
+        self.wait_fd: int | None = self.master  # readable when the host has written
 
     def poll(self) -> list[can.Message]:
         return self.adapter.poll()
@@ -564,12 +568,21 @@ class MockRig:
     ) -> None:
         """Run against the wall clock until ``duration`` s pass or ``stop`` is set.
 
-        The loop sleeps to each cycle's absolute deadline. A cycle that starts more than one
-        period late is counted in ``counters['late_cycles']`` and caught up. If the process was
-        stalled for more than ``max_lag`` (an overloaded computer), simulated time is paused for
-        the excess instead (``counters['slipped_s']``): catching up would replay a silent bus to
-        the firmware and trip its watchdog for a stall of the *simulation*, not of the host.
-        Rig time is then wall time minus the accumulated slip.
+        Event-driven, as the hardware is: the loop waits for the earliest of the next cycle's
+        absolute deadline, the next event on the simulated wire (a frame's last bit landing,
+        :meth:`Wire.next_event <firmware_iface.mock.wire.Wire.next_event>`) and, on the slcan
+        pty, the host's bytes arriving; it then runs the rig to now (:meth:`advance_to`). So a
+        frame reaches the host when its last bit is on the wire, and a host frame goes on the
+        wire when it arrives, not at the next 1 ms cycle: before, a setpoint's echo in the
+        feedback (SP_SEQ) came back up to two periods later and a 1 kHz session stopped on
+        ``setpoints_lost`` (docs/mock_rig.md).
+
+        A cycle that starts more than one period late is counted in ``counters['late_cycles']``
+        and caught up. If the process was stalled for more than ``max_lag`` (an overloaded
+        computer), simulated time is paused for the excess instead (``counters['slipped_s']``):
+        catching up would replay a silent bus to the firmware and trip its watchdog for a stall
+        of the *simulation*, not of the host. Rig time is then wall time minus the accumulated
+        slip. ``on_cycle(rig)`` runs after each wake-up that ran a firmware cycle.
         """
         if self._registered:
             raise RuntimeError(
@@ -582,9 +595,13 @@ class MockRig:
         start = clock.now()
         slip = 0.0
         self.counters.setdefault("slipped_s", 0.0)
+        self.counters.setdefault("wakeups", 0)
         with self._lock:
             self.t0 = self.t = self._next = start
             self._cycles = 0
+        fd = self._port.wait_fd
+        if getattr(clock, "busy", False):
+            fd = None  # busy-waiting: the clock spins to each deadline, polling at each
         # The rig's own process (``torso-bench mock-rig`` runs this in its main thread): what
         # start-up allocated (JAX, the truth, the ports) leaves the collector's view, so a full
         # collection inside the loop walks only the loop's objects, not a heap that takes tens
@@ -596,18 +613,27 @@ class MockRig:
         try:
             while not stop.is_set():
                 deadline = self._next + slip
-                if duration is not None and deadline - start > duration:
+                wake = min(deadline, self.wire.next_event() + slip)
+                if duration is not None and wake - start > duration:
                     break
-                clock.sleep_until(deadline)
+                if fd is None:
+                    clock.sleep_until(wake)
+                else:
+                    left = wake - clock.now()
+                    if left > 0:
+                        select.select((fd,), (), (), left)  # wakes early on the host's bytes
                 now = clock.now()
+                self.counters["wakeups"] += 1
                 lag = now - deadline
-                if lag > self.dt:
-                    self.counters["late_cycles"] += 1
-                if lag > max_lag:
-                    slip += lag - self.dt
-                    self.counters["slipped_s"] += lag - self.dt
+                if lag >= 0.0:  # a firmware cycle is due
+                    if lag > self.dt:
+                        self.counters["late_cycles"] += 1
+                    if lag > max_lag:
+                        slip += lag - self.dt
+                        self.counters["slipped_s"] += lag - self.dt
+                cycles = self._cycles
                 self.advance_to(now - slip)
-                if on_cycle is not None:
+                if on_cycle is not None and self._cycles != cycles:
                     on_cycle(self)
         finally:
             if own_process:

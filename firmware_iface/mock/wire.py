@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import itertools
+import math
 from collections.abc import Callable
 
 import can
@@ -129,6 +130,15 @@ class Wire:
             if done - t_enq > st.max_latency:
                 st.max_latency = done - t_enq
             heapq.heappush(self._flight, (done, seq, 1 - node, msg))
+
+    def next_event(self) -> float:
+        """The earliest time after which :meth:`advance` has work: a frame in flight whose last
+        bit lands, or a queued frame that can start (``math.inf`` when the wire is idle)."""
+        t = self._flight[0][0] if self._flight else math.inf
+        if self._pending:
+            start = max(self.busy_until, self._pending[0][0])  # heap: [0] is the oldest queued
+            t = min(t, start)
+        return t
 
     def advance(self, t: float) -> list[tuple[float, int, can.Message]]:
         """Run the wire to time ``t``; frames completed by then, in delivery order."""

@@ -77,3 +77,17 @@ def test_extra_delay_and_bus_off():
     w.submit(HOST, _msg(0x10), 0.02)
     w.clear()
     assert w.advance(1.0) == [] and w.queued(HOST) == 0
+
+
+def test_next_event_is_the_next_landing_or_start():
+    w = _wire()
+    assert w.next_event() == float("inf")  # idle wire: nothing to wake for
+    w.submit(HOST, _msg(0x10), 0.0)
+    w.submit(RIG, _msg(0x20), 0.0)
+    assert w.next_event() == 0.0  # queued, can start now
+    w.advance(0.5 * T)  # 0x10 won and is on the wire; 0x20 waits for it
+    assert w.next_event() == pytest.approx(T)
+    w.advance(T)  # 0x10 landed, 0x20 took the wire at T
+    assert w.next_event() == pytest.approx(2 * T)
+    w.advance(2 * T)
+    assert w.next_event() == float("inf")
