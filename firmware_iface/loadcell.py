@@ -51,6 +51,7 @@ STATUS_OK = 0
 #: Payload layout: status u16, 6 x float32 wrench, u32 timestamp (µs), float32 temperature.
 PAYLOAD = struct.Struct("<H6fIf")
 _CRC = struct.Struct("<H")
+_HEADER = bytes((HEADER,))
 assert PAYLOAD.size == PAYLOAD_SIZE
 
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
@@ -95,13 +96,14 @@ class Sample(NamedTuple):
 def encode_frame(wrench, timestamp_us: int, status: int = 0, temperature: float = 25.0) -> bytes:
     """The 37 bytes of one frame. ``wrench`` is 6 numbers (N, N·m); values are rounded to float32,
     ``timestamp_us`` is taken modulo 2³² (the sensor's counter wraps)."""
+    fx, fy, fz, mx, my, mz = wrench
     payload = PAYLOAD.pack(
         int(status) & 0xFFFF,
-        *(float(w) for w in wrench),
+        float(fx), float(fy), float(fz), float(mx), float(my), float(mz),
         int(timestamp_us) & 0xFFFFFFFF,
         float(temperature),
-    )
-    return bytes((HEADER,)) + payload + _CRC.pack(crc16_x25(payload))
+    )  # fmt: skip
+    return _HEADER + payload + _CRC.pack(crc16_x25(payload))
 
 
 def decode_payload(payload: bytes) -> Frame:

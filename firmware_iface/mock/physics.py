@@ -223,9 +223,9 @@ class Plant:
     tau = property(lambda self: np.array(self._tau), doc="actuator forces (4,), cycle mean")
 
     def tick(self, target, velocity, servo_on) -> None:
-        target = [float(x) for x in target]
-        velocity = [float(x) for x in velocity]
-        on = [bool(x) for x in servo_on]
+        target = list(map(float, target))
+        velocity = list(map(float, velocity))
+        o1, o2, o3, o4 = on = list(map(bool, servo_on))
         if self.delay_ticks:
             pipe = self._pipe
             pipe.append((target, velocity))
@@ -234,8 +234,8 @@ class Plant:
             r, v = target, velocity
         # a braked axis: its reference is where it stands (no jump when the drive comes back)
         q = self._q
-        r = [r[i] if on[i] else q[i] for i in range(4)]
-        v = [v[i] if on[i] else 0.0 for i in range(4)]
+        r = [r[0] if o1 else q[0], r[1] if o2 else q[1], r[2] if o3 else q[2], r[3] if o4 else q[3]]
+        v = [v[0] if o1 else 0.0, v[1] if o2 else 0.0, v[2] if o3 else 0.0, v[3] if o4 else 0.0]
         self._ref = r
         self._q, self._qd, self._qdd, self._tau, self.wrench = self._step(q, self._qd, r, v, on)
 
@@ -254,7 +254,8 @@ class Plant:
 
     def encoder_counts(self) -> list[float]:
         """:meth:`encoders` as a list of floats (the rig's per-cycle path)."""
-        return [round(x / r) * r for x, r in zip(self._q, self.res, strict=True)]
+        (x1, x2, x3, x4), (r1, r2, r3, r4) = self._q, self.res
+        return [round(x1 / r1) * r1, round(x2 / r2) * r2, round(x3 / r3) * r3, round(x4 / r4) * r4]
 
     def measured(self) -> tuple[list[float], list[float], list[float]]:
         """``(encoder positions, velocities, actuator forces)`` as lists (firmware input)."""
@@ -279,13 +280,17 @@ class LoadCellModel:
 
     def measure(self, W) -> tuple[float, ...]:
         """The sensor's reading of the true wrench ``W`` (6 numbers): a 6-tuple of floats."""
-        fx, fy, fz, mx, my, mz = (float(w) for w in W)
+        fx, fy, fz, mx, my, mz = W
+        fx, fy, fz, mx, my, mz = float(fx), float(fy), float(fz), float(mx), float(my), float(mz)
         (a, b, c), (d, e, f), (g, h, i) = self._R
-        out = (
-            a * fx + b * fy + c * fz, d * fx + e * fy + f * fz, g * fx + h * fy + i * fz,
-            a * mx + b * my + c * mz, d * mx + e * my + f * mz, g * mx + h * my + i * mz,
-        )  # fmt: skip
+        b0, b1, b2, b3, b4, b5 = self._bias
         if self._noisy:
-            noise = (self.rng.normal(0.0, 1.0, 6) * self.noise_std).tolist()
-            return tuple(o + bb + n for o, bb, n in zip(out, self._bias, noise, strict=True))
-        return tuple(o + bb for o, bb in zip(out, self._bias, strict=True))
+            n0, n1, n2, n3, n4, n5 = (self.rng.normal(0.0, 1.0, 6) * self.noise_std).tolist()
+        else:
+            n0 = n1 = n2 = n3 = n4 = n5 = 0.0
+        # (R^T W + bias) + noise, in this order: the same floats as before (x + 0.0 == x)
+        return (
+            a * fx + b * fy + c * fz + b0 + n0, d * fx + e * fy + f * fz + b1 + n1,
+            g * fx + h * fy + i * fz + b2 + n2, a * mx + b * my + c * mz + b3 + n3,
+            d * mx + e * my + f * mz + b4 + n4, g * mx + h * my + i * mz + b5 + n5,
+        )  # fmt: skip
