@@ -176,6 +176,32 @@ def compare(baseline: Path, ticks: int, rounds: int) -> dict:
     }
 
 
+def scheduler_stalls(seconds: float, rate: float = 1000.0) -> dict:
+    """What the machine alone does to a real-time process: an empty loop sleeping in the OS to
+    absolute ``1/rate`` deadlines (as the mock-rig process does), lateness of each wake-up.
+    A stall over 5 ms is what the rig's strict thresholds stop a session on, whatever the code
+    of the loop; this run gives that floor at the load of the moment."""
+    period = 1.0 / rate
+    n = int(seconds * rate)
+    late = np.empty(n)
+    t0 = time.monotonic()
+    for k in range(n):
+        deadline = t0 + k * period
+        left = deadline - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        late[k] = time.monotonic() - deadline
+    return {
+        "seconds": seconds,
+        "rate_hz": rate,
+        "late_over_1_period": int(np.sum(late > period)),
+        "late_over_5ms": int(np.sum(late > 5e-3)),
+        "late_p99_us": float(np.percentile(late, 99) * 1e6),
+        "late_max_ms": float(late.max() * 1e3),
+        "load_average": os.getloadavg(),
+    }
+
+
 def start_rig_process() -> tuple[subprocess.Popen, dict]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "bench", "mock-rig", "--can", "slcan", "--serial", "pty"],
@@ -288,12 +314,23 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="alternating runs each for --baseline")
     ap.add_argument("--in-process-json", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--skip-cross-process", action="store_true", help="in-process figures only")
+    ap.add_argument(
+        "--stall-probe",
+        type=float,
+        default=10.0,
+        help="s of an empty 1 kHz sleep loop before the cross-process part (0: none)",
+    )
     args = ap.parse_args()
     if args.in_process_json:  # one in-process run for compare(): its JSON on stdout
         print(json.dumps(in_process(args.ticks)))
         return
 
-    out = {"machine": platform.platform(), "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    out = {
+        "machine": platform.platform(),
+        "cpus": os.cpu_count(),
+        "commit": commit(),
+        "load_average": os.getloadavg(),
+    }
     print("in-process (SimClock lockstep, ActuatorBus + LoadCell + MockRig):")
     ip = in_process(args.ticks)
     out["in_process"] = ip
@@ -322,6 +359,13 @@ def main() -> None:
         _write(out)
         return
 
+    if args.stall_probe > 0:
+        st = out["scheduler_stalls"] = scheduler_stalls(args.stall_probe)
+        print(
+            f"empty 1 kHz OS-sleep loop, {args.stall_probe:g} s (the machine's floor): "
+            f"{st['late_over_1_period']} wake-ups > 1 ms late, {st['late_over_5ms']} > 5 ms, "
+            f"max {st['late_max_ms']:.1f} ms, load {st['load_average'][0]:.1f}"
+        )
     print("cross-process (torso-bench mock-rig --can slcan --serial pty, real time):")
     proc, info = start_rig_process()
     rows = []
