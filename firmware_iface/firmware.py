@@ -145,6 +145,11 @@ class Firmware:
     def __init__(self, config: FirmwareConfig | None = None, *, settings=None) -> None:
         self.config = config if config is not None else FirmwareConfig()
         self._limits: tuple[AxisLimits, ...] = self.config.limits  # type: ignore[assignment]
+        # per axis (lowest, highest measured position, force rating): the bounds of the
+        # per-cycle checks, computed once (AxisLimits.margin is a property)
+        self._travel = tuple(
+            (lim.lower - lim.margin, lim.upper + lim.margin, lim.force) for lim in self._limits
+        )
         self._axes = [_Axis() for _ in range(proto.N_AXES)]
         self._estop = False
         self._last_seq: int | None = None
@@ -251,14 +256,15 @@ class Firmware:
         self._measured = joint
         out: list[can.Message] = []
         timeout = self.config.watchdog_timeout
+        travel = self._travel
         for i, a in enumerate(axes):
             if a.state != _ENABLED:  # (module constant: the per-cycle path skips enum lookups)
                 continue
-            lim = self._limits[i]
+            lo, hi, rating = travel[i]
             q = joint[i]
-            if not (lim.lower - lim.margin <= q <= lim.upper + lim.margin):
+            if not (lo <= q <= hi):
                 self._fault(i, FaultCode.POSITION_LIMIT, self._raw_pos(i, q), out, now)
-            elif abs(forces[i]) > lim.force:
+            elif abs(forces[i]) > rating:
                 self._fault(i, FaultCode.OVERLOAD, round(forces[i]), out, now)
             elif a.armed and now - a.last_setpoint > timeout:
                 self.counters["watchdog"] += 1

@@ -35,7 +35,7 @@ from firmware_iface.busload import frame_time
 from firmware_iface.canbus import open_bus
 from firmware_iface.clock import SimClock, WallClock
 from firmware_iface.drives import DriveSettings, profile, resolve
-from firmware_iface.firmware import DriveMode, FirmwareConfig, Measured
+from firmware_iface.firmware import DriveMode, FirmwareConfig
 from firmware_iface.loadcell import FULL_SCALE, encode_frame
 from firmware_iface.mock import adapter
 from firmware_iface.mock.adapter import MockAdapter
@@ -459,10 +459,12 @@ class MockRig:
         wire.bus_off = self.faults.bus_off
         if isinstance(self._port, _SlcanPort):
             self._port.adapter.bus_off = self.faults.bus_off
+        sent = wire.stats.sent
         while True:
             done = wire.advance(until)
             if not done:
                 return
+            queued = sent[0] + sent[1]
             for td, dest, msg in done:
                 if dest == HOST:
                     self._port.send(msg, td)
@@ -476,6 +478,8 @@ class MockRig:
                     continue
                 for m in self.firmware.on_frame(msg, td):
                     self._submit(m, td)
+            if sent[0] + sent[1] == queued:
+                return  # nothing new on the wire: a second advance(until) would find nothing
 
     def _load_cell(self, t: float) -> None:
         netft = self._netft
@@ -523,7 +527,7 @@ class MockRig:
     def _cycle(self, tk: float) -> None:
         self._deliver(tk)
         plant = self.plant
-        for m in self.firmware.tick(tk, Measured(*plant.measured())):
+        for m in self.firmware.tick(tk, plant.measured()):  # (positions, velocities, forces)
             self._submit(m, tk)
         self._load_cell(tk)
         target, vff, on = [], [], []
