@@ -8,7 +8,7 @@ In-process, lockstep with a simulated clock::
 
     clock = SimClock()
     rig = MockRig(clock=clock)               # default truth; MockRig("truth.json", ...) too
-    bus = rig.host_can_bus()                 # python-can BusABC (virtual underneath)
+    bus = rig.host_can_bus()                 # python-can BusABC (the rig's in-process channel)
     lc = LoadCell(rig.load_cell_url, threaded=False, clock=clock)
     ...                                      # send frames on bus, then
     clock.sleep_until(clock.now() + 1e-3)    # the rig runs one firmware cycle

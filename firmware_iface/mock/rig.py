@@ -2,8 +2,9 @@
 
 One :class:`MockRig` is the whole rig as the host sees it through bytes: the CAN engineer's
 :class:`~firmware_iface.firmware.Firmware` behind a simulated CAN wire (bit times, arbitration,
-bounded queues) and a USB-CAN adapter (python-can ``virtual`` in-process, slcan on a pty, or any
-python-can interface), and the Bota load cell on a serial link (in-process pipe or pty).
+bounded queues) and a USB-CAN adapter (in-process the rig's own channel,
+:mod:`firmware_iface.mock.channel`, reached as python-can ``interface="torso_mock"``; slcan on a
+pty; or any python-can interface), and the Bota load cell on a serial link (in-process pipe or pty).
 
 Time: ``advance_to(t)`` runs the rig to ``t``: frames the host sent since the previous call are
 put on the wire at the previous time, then every firmware cycle ``k·dt ≤ t`` runs in order —
@@ -12,7 +13,8 @@ firmware tick (watchdog, feedback frames, status), sample and send the load cell
 servos and the mechanism by ``dt`` with the firmware's drive commands. With a
 :class:`~firmware_iface.clock.SimClock` the rig registers itself and the host's
 ``clock.sleep_until`` drives it; with the wall clock, :meth:`MockRig.start` runs it in a thread
-(or ``torso-bench mock-rig`` in its own process, :meth:`MockRig.run_realtime`).
+(or ``torso-bench mock-rig`` in its own process, :meth:`MockRig.run_realtime`, event-driven:
+each cycle, each frame landing on the wire, each arrival of the host's slcan bytes).
 """
 
 from __future__ import annotations
