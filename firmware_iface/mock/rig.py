@@ -14,7 +14,7 @@ servos and the mechanism by ``dt`` with the firmware's drive commands. With a
 :class:`~firmware_iface.clock.SimClock` the rig registers itself and the host's
 ``clock.sleep_until`` drives it; with the wall clock, :meth:`MockRig.start` runs it in a thread
 (or ``torso-bench mock-rig`` in its own process, :meth:`MockRig.run_realtime`, event-driven:
-each cycle, each frame landing on the wire, each arrival of the host's slcan bytes).
+each cycle and each frame landing on the simulated wire).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import gc
 import itertools
 import math
 import os
-import select
 import threading
 import time
 import tty
@@ -76,7 +75,6 @@ class _ChannelPort:
         self.link = link
         self.stamp_sim = stamp_sim
         self.poll = link.rig_receive
-        self.wait_fd: int | None = None  # in-process: no descriptor to wait on
 
     def send(self, msg: can.Message, t: float) -> None:
         self.link.from_rig(msg, t if self.stamp_sim else time.time())
@@ -94,7 +92,6 @@ class _BusPort:
     def __init__(self, bus: can.BusABC, stamp_sim: bool) -> None:
         self.bus = bus
         self.stamp_sim = stamp_sim
-        self.wait_fd: int | None = None  # polled at every cycle and wire event
 
     def poll(self) -> list[can.Message]:
         out = []
@@ -141,7 +138,6 @@ class _SlcanPort:
         tty.setraw(self.slave)  # no echo, no line editing: a serial line, not a terminal
         self.path = os.ttyname(self.slave)
         self.adapter = SlcanAdapter(self.master)
-        self.wait_fd: int | None = self.master  # readable when the host has written
 
     def poll(self) -> list[can.Message]:
         return self.adapter.poll()
@@ -574,14 +570,15 @@ class MockRig:
     ) -> None:
         """Run against the wall clock until ``duration`` s pass or ``stop`` is set.
 
-        Event-driven, as the hardware is: the loop waits for the earliest of the next cycle's
-        absolute deadline, the next event on the simulated wire (a frame's last bit landing,
-        :meth:`Wire.next_event <firmware_iface.mock.wire.Wire.next_event>`) and, on the slcan
-        pty, the host's bytes arriving; it then runs the rig to now (:meth:`advance_to`). So a
-        frame reaches the host when its last bit is on the wire, and a host frame goes on the
-        wire when it arrives, not at the next 1 ms cycle: before, a setpoint's echo in the
-        feedback (SP_SEQ) came back up to two periods later and a 1 kHz session stopped on
-        ``setpoints_lost`` (docs/mock_rig.md).
+        Event-driven: the loop sleeps to the earlier of the next cycle's absolute deadline and
+        the next event on the simulated wire (a frame's last bit landing, :meth:`Wire.next_event
+        <firmware_iface.mock.wire.Wire.next_event>`), then runs the rig to now
+        (:meth:`advance_to`, which also takes the host's frames). So a frame reaches the host
+        when its last bit is on the wire, not at the next 1 ms cycle: before, a setpoint's echo
+        in the feedback (SP_SEQ) came back up to two periods later and a 1 kHz session stopped
+        on ``setpoints_lost`` (docs/mock_rig.md). It does not wake on the host's bytes: on the
+        2-core machine the woken rig process preempted the writer, whose pty ``write`` then
+        took 608 µs instead of 40 µs (profiled), and the host missed 96 % of its deadlines.
 
         A cycle that starts more than one period late is counted in ``counters['late_cycles']``
         and caught up. If the process was stalled for more than ``max_lag`` (an overloaded
@@ -605,9 +602,6 @@ class MockRig:
         with self._lock:
             self.t0 = self.t = self._next = start
             self._cycles = 0
-        fd = self._port.wait_fd
-        if getattr(clock, "busy", False):
-            fd = None  # busy-waiting: the clock spins to each deadline, polling at each
         # The rig's own process (``torso-bench mock-rig`` runs this in its main thread): what
         # start-up allocated (JAX, the truth, the ports) leaves the collector's view, so a full
         # collection inside the loop walks only the loop's objects, not a heap that takes tens
@@ -622,12 +616,7 @@ class MockRig:
                 wake = min(deadline, self.wire.next_event() + slip)
                 if duration is not None and wake - start > duration:
                     break
-                if fd is None:
-                    clock.sleep_until(wake)
-                else:
-                    left = wake - clock.now()
-                    if left > 0:
-                        select.select((fd,), (), (), left)  # wakes early on the host's bytes
+                clock.sleep_until(wake)
                 now = clock.now()
                 self.counters["wakeups"] += 1
                 lag = now - deadline
