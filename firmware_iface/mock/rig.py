@@ -576,9 +576,10 @@ class MockRig:
         (:meth:`advance_to`, which also takes the host's frames). So a frame reaches the host
         when its last bit is on the wire, not at the next 1 ms cycle: before, a setpoint's echo
         in the feedback (SP_SEQ) came back up to two periods later and a 1 kHz session stopped
-        on ``setpoints_lost`` (docs/mock_rig.md). It does not wake on the host's bytes: on the
-        2-core machine the woken rig process preempted the writer, whose pty ``write`` then
-        took 608 µs instead of 40 µs (profiled), and the host missed 96 % of its deadlines.
+        on ``setpoints_lost`` (docs/mock_rig.md). It does not wake on the host's bytes: on 2
+        cores a wake-up per host write can only add preemption of the host (tried; the
+        profiles are in docs/mock_rig.md), and the wire events alone bring a setpoint's echo
+        within one period.
 
         A cycle that starts more than one period late is counted in ``counters['late_cycles']``
         and caught up. If the process was stalled for more than ``max_lag`` (an overloaded
