@@ -254,13 +254,18 @@ def slcan_run(rate: float, duration: float, relaxed: bool) -> dict:
         load = os.getloadavg()
         res = timed_run(rate, duration, None, rig=str(toml), label=label, relax=relax)
         # each run keeps its own load: `--skip` reruns merge into a file measured another time
-        return {**res, "load_average_at_start": load, "load_average_at_end": os.getloadavg()}
+        res = {**res, "load_average_at_start": load, "load_average_at_end": os.getloadavg()}
     finally:
         proc.terminate()
         try:
-            proc.wait(timeout=10)
+            _, err = proc.communicate(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+            err = ""
+    # the rig process's own counters (late cycles, paused simulated time, wire): its last words
+    if "mock-rig: stopped; " in err:
+        res["rig_process_stats"] = json.loads(err.split("mock-rig: stopped; ", 1)[1])
+    return res
 
 
 #: The commit the tick cost is compared with by default: the parent of 4db4233, the last one
