@@ -176,6 +176,50 @@ def compare(baseline: Path, ticks: int, rounds: int) -> dict:
     }
 
 
+_KERNEL_PROBE = """
+import json, time
+t0 = time.perf_counter()
+import numba  # noqa: F401
+t1 = time.perf_counter()
+import numpy as np
+from firmware_iface.mock import physics, rppp_kernel, rppp_step
+from firmware_iface.mock.truth import default_truth
+truth, servo = default_truth(), physics.ServoConfig()
+py = rppp_step.RpppStep(truth.mechanism, 1e-3, 4, 2 * np.pi * np.asarray(servo.bandwidth_hz),
+    servo.damping, servo.force_limit, truth.viscous, truth.coulomb, physics.COULOMB_VELOCITY)
+t2 = time.perf_counter()
+nb = rppp_kernel.CompiledRpppStep(py)  # compiles, or loads the cached machine code
+t3 = time.perf_counter()
+x, out = np.zeros(20), np.zeros(22)
+x[16:20] = 1.0
+n = 20000
+t4 = time.perf_counter()
+for _ in range(n):
+    rppp_kernel.tick(nb.P, x, out)
+t5 = time.perf_counter()
+args = ([0.01, 0.02, 0.0, -0.01], [0.3, -0.2, 0.1, 0.05], [0.02] * 4, [0.0] * 4, [1] * 4)
+for _ in range(n):
+    nb.step(*args)
+t6 = time.perf_counter()
+for _ in range(n):
+    py.step(*args)
+t7 = time.perf_counter()
+print(json.dumps({"numba_import_s": t1 - t0, "first_call_s": t3 - t2,
+    "tick_call_us": (t5 - t4) / n * 1e6, "step_wrapper_us": (t6 - t5) / n * 1e6,
+    "python_float_step_us": (t7 - t6) / n * 1e6}))
+"""
+
+
+def plant_kernel() -> dict:
+    """The compiled plant tick in a fresh process: importing numba, the first call (loading
+    the cached machine code, or compiling it after an install), one call alone, through
+    ``CompiledRpppStep.step``, and the Python-float ``RpppStep.step`` it replaces."""
+    out = subprocess.run(
+        [sys.executable, "-c", _KERNEL_PROBE], capture_output=True, text=True, check=True
+    )
+    return {**json.loads(out.stdout.strip().splitlines()[-1]), "load_average": os.getloadavg()}
+
+
 def scheduler_stalls(seconds: float, rate: float = 1000.0) -> dict:
     """What the machine alone does to a real-time process: an empty loop sleeping in the OS to
     absolute ``1/rate`` deadlines (as the mock-rig process does), lateness of each wake-up.
@@ -331,6 +375,12 @@ def main() -> None:
         "commit": commit(),
         "load_average": os.getloadavg(),
     }
+    k = out["plant_kernel"] = plant_kernel()
+    print(
+        f"plant tick (fresh process): numba import {k['numba_import_s']:.2f} s, first call "
+        f"{k['first_call_s']:.2f} s, a call {k['tick_call_us']:.1f} µs, through step() "
+        f"{k['step_wrapper_us']:.1f} µs, the Python-float step {k['python_float_step_us']:.1f} µs"
+    )
     print("in-process (SimClock lockstep, ActuatorBus + LoadCell + MockRig):")
     ip = in_process(args.ticks)
     out["in_process"] = ip
