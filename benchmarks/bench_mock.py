@@ -22,6 +22,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -212,12 +213,19 @@ print(json.dumps({"numba_import_s": t1 - t0, "first_call_s": t3 - t2,
 
 def plant_kernel() -> dict:
     """The compiled plant tick in a fresh process: importing numba, the first call (loading
-    the cached machine code, or compiling it after an install), one call alone, through
-    ``CompiledRpppStep.step``, and the Python-float ``RpppStep.step`` it replaces."""
-    out = subprocess.run(
-        [sys.executable, "-c", _KERNEL_PROBE], capture_output=True, text=True, check=True
-    )
-    return {**json.loads(out.stdout.strip().splitlines()[-1]), "load_average": os.getloadavg()}
+    the cached machine code), one call alone, through ``CompiledRpppStep.step``, and the
+    Python-float ``RpppStep.step`` it replaces; ``cold_first_call_s``: the first call of a
+    process with an empty numba cache (``NUMBA_CACHE_DIR`` a new folder), as after an install."""
+
+    def probe(env: dict) -> dict:
+        cmd = [sys.executable, "-c", _KERNEL_PROBE]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    with tempfile.TemporaryDirectory(prefix="tb-numba-") as empty:
+        cold = probe({**os.environ, "NUMBA_CACHE_DIR": empty})
+    warm = probe(dict(os.environ))
+    return {**warm, "cold_first_call_s": cold["first_call_s"], "load_average": os.getloadavg()}
 
 
 def scheduler_stalls(seconds: float, rate: float = 1000.0) -> dict:
@@ -378,7 +386,8 @@ def main() -> None:
     k = out["plant_kernel"] = plant_kernel()
     print(
         f"plant tick (fresh process): numba import {k['numba_import_s']:.2f} s, first call "
-        f"{k['first_call_s']:.2f} s, a call {k['tick_call_us']:.1f} µs, through step() "
+        f"{k['first_call_s']:.2f} s (empty cache: {k['cold_first_call_s']:.2f} s), a call "
+        f"{k['tick_call_us']:.1f} µs, through step() "
         f"{k['step_wrapper_us']:.1f} µs, the Python-float step {k['python_float_step_us']:.1f} µs"
     )
     print("in-process (SimClock lockstep, ActuatorBus + LoadCell + MockRig):")
