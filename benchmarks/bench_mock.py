@@ -54,8 +54,11 @@ def trajectory(k: int, rate: float) -> list[float]:
 def in_process(ticks: int) -> dict:
     clock = SimClock()
     t_build = time.perf_counter()
-    rig = MockRig(clock=clock)  # the process's first rig: its start-up (and any compile)
+    rig = MockRig(clock=clock)  # the process's first rig: its start-up
     build_s = time.perf_counter() - t_build
+    # its compiled plant tick loads in the background (numba): time it, and measure with it
+    compiled = rig.plant.wait_compiled(timeout=300.0)
+    kernel_s = time.perf_counter() - t_build
     act = ActuatorBus(rig.host_can_bus(), clock=clock)
     lc = LoadCell(rig.load_cell_url, threaded=False, clock=clock)
     act.configure()
@@ -116,6 +119,8 @@ def in_process(ticks: int) -> dict:
         "rig_cycle_cpu_us_mean": rig_cpu * 1e6,
         "cycle_breakdown_cpu_us": split,
         "first_rig_construct_s": build_s,
+        "plant_compiled": compiled,
+        "plant_compiled_after_s": kernel_s,
         "load_average": os.getloadavg(),
     }
 

@@ -35,6 +35,8 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
+import sys
+import threading
 from collections.abc import Sequence
 
 import jax
@@ -157,7 +159,8 @@ class Plant:
     The step: for an RPPP (every catalog design and its truth) the
     :class:`~firmware_iface.mock.rppp_step.RpppStep` equations (no JAX dispatch; tested
     against the compiled JAX step), compiled with numba
-    (:mod:`~firmware_iface.mock.rppp_kernel`, bit-for-bit the Python-float step in the tests);
+    (:mod:`~firmware_iface.mock.rppp_kernel`, bit-for-bit the Python-float step in the tests;
+    loaded in the background on a process's first rig, :meth:`wait_compiled`);
     for any other 4-joint truth the compiled JAX :func:`make_step`. ``jax_step=True`` forces
     the JAX step, ``python_step=True`` the Python-float one (tests compare the three).
     """
@@ -198,18 +201,51 @@ class Plant:
                 self.mech, self.dt, self._substeps, self.omega, self.zeta, self.tmax,
                 self.visc, self.coul, COULOMB_VELOCITY,
             )  # fmt: skip
-            if python_step:
-                self._step = fast.step
-            else:  # the same tick compiled (numba; imported here: only a rig needs it)
-                from firmware_iface.mock.rppp_kernel import CompiledRpppStep
-
-                self._step = CompiledRpppStep(fast).step
+            self._step = fast.step
+            if not python_step:
+                self._use_compiled(fast)
         else:
             compiled = compiled_step(self.dt, self._substeps, self.mech, self._params, 5 * n)
             self._step = functools.partial(self._jax_step, compiled)
         # the wrench at rest, through the same step (braked everywhere: nothing moves)
         z = (0.0,) * n
         self.wrench: tuple[float, ...] = tuple(self._step(self._q, z, self._q, z, z)[4])
+
+    def _use_compiled(self, fast) -> None:
+        """Switch to the compiled tick (:mod:`~firmware_iface.mock.rppp_kernel`), now if this
+        process has it already, else from a background thread once numba is imported and the
+        machine code loaded (≈ 1 s; compiling it after an install, several): a rig starts at
+        once and runs the Python-float tick, bit for bit the same, until then."""
+        self._kernel_ready = threading.Event()
+        self.compiled = False  #: the compiled tick runs (set by the loader)
+        # (a module another thread is still importing has no `tick` yet)
+        kernel = sys.modules.get("firmware_iface.mock.rppp_kernel")
+        tick = getattr(kernel, "tick", None)
+        if tick is not None and tick.signatures:  # loaded and compiled: no wait
+            self._step = kernel.CompiledRpppStep(fast).step
+            self.compiled = True
+            self._kernel_ready.set()
+            return
+        threading.Thread(
+            target=self._load_compiled, args=(fast,), name="rppp-kernel", daemon=True
+        ).start()
+
+    def _load_compiled(self, fast) -> None:
+        try:
+            from firmware_iface.mock.rppp_kernel import CompiledRpppStep
+
+            self._step = CompiledRpppStep(fast).step  # one attribute: the next tick uses it
+            self.compiled = True
+        except Exception as exc:  # no numba, or it failed: the Python-float tick stays
+            self.kernel_error = f"{type(exc).__name__}: {exc}"
+        finally:
+            self._kernel_ready.set()
+
+    def wait_compiled(self, timeout: float | None = None) -> bool:
+        """Wait up to ``timeout`` s for the compiled tick; ``True`` once the plant runs it
+        (``False`` for a JAX or ``python_step`` plant, or if loading failed: ``kernel_error``)."""
+        ready = getattr(self, "_kernel_ready", None)
+        return ready is not None and ready.wait(timeout) and self.compiled
 
     def _jax_step(self, compiled, q, qd, r, v, on):
         x = np.concatenate([q, qd, r, v, np.asarray(on, dtype=float)])

@@ -142,6 +142,7 @@ def test_plant_compiled_and_python_runs_are_identical():
     servo = physics.ServoConfig(delay_s=0.002)
     nb = physics.Plant(truth, servo, q0=[0.05, 0.0, 0.01, 0.0])
     py = physics.Plant(truth, servo, q0=[0.05, 0.0, 0.01, 0.0], python_step=True)
+    assert nb.wait_compiled(timeout=120.0) and not py.wait_compiled(timeout=0.0)
     assert isinstance(nb._step.__self__, rppp_kernel.CompiledRpppStep)
     assert isinstance(py._step.__self__, rppp_step.RpppStep)
     for k in range(600):
@@ -151,6 +152,26 @@ def test_plant_compiled_and_python_runs_are_identical():
         for p in (nb, py):
             p.tick(target, [0.2 * s, 0.0, 0.0, 0.0], on)
         assert (nb._q, nb._qd, nb._tau, nb.wrench) == (py._q, py._qd, py._tau, py.wrench)
+
+
+def test_a_plant_runs_python_floats_until_the_compiled_tick_arrives():
+    """The first rig of a process does not wait for numba: it ticks with the Python-float step
+    while the compiled one loads in the background, and switches without a trace (same bits)."""
+    truth = TRUTHS["standard"]
+    servo = physics.ServoConfig(delay_s=0.0)
+    ref = physics.Plant(truth, servo, python_step=True)
+    plant = physics.Plant(truth, servo)  # may or may not have the compiled tick yet
+    for k in range(300):
+        if k == 150:
+            assert plant.wait_compiled(timeout=120.0), getattr(plant, "kernel_error", "")
+        for p in (plant, ref):
+            p.tick([0.02, 0.01, 0.0, -0.01], [0.0] * 4, [True] * 4)
+        assert (plant._q, plant._qd, plant._tau, plant.wrench) == (
+            ref._q,
+            ref._qd,
+            ref._tau,
+            ref.wrench,
+        )
 
 
 def test_plant_run_follows_the_jax_plant():
