@@ -223,6 +223,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.dump_truth} (default mock-rig truth)", file=sys.stderr)
         return 0
     rig = _build_rig(args)
+    # before READY: the compiled plant tick loading in a background thread would compete with
+    # the real-time loop for the interpreter during its first second
+    rig.plant.wait_compiled(timeout=300.0)
     on_cycle = _timed_faults(args)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
