@@ -57,7 +57,9 @@ def in_process(ticks: int) -> dict:
     rig = MockRig(clock=clock)  # the process's first rig: its start-up
     build_s = time.perf_counter() - t_build
     # its compiled plant tick loads in the background (numba): time it, and measure with it
-    compiled = rig.plant.wait_compiled(timeout=300.0)
+    # (a baseline tree without it: nothing to wait for)
+    wait = getattr(rig.plant, "wait_compiled", None)
+    compiled = wait(timeout=300.0) if wait is not None else False
     kernel_s = time.perf_counter() - t_build
     act = ActuatorBus(rig.host_can_bus(), clock=clock)
     lc = LoadCell(rig.load_cell_url, threaded=False, clock=clock)
