@@ -24,10 +24,12 @@ The load cell at O reads (RigModel convention) ``W_meas = Rᵀ·W + bias + noise
 
 Everything per tick is one call of the step: for an RPPP truth (the mock's topology) the
 Python-float :class:`~firmware_iface.mock.rppp_step.RpppStep`, the same equations with no JAX
-dispatch (5.5x less CPU per tick than the compiled executable in one run, docs/mock_rig.md);
-for any other 4-joint truth a compiled executable (:func:`make_step`, compiled ahead of time by
-:func:`compiled_step`) built once per (topology, dt, substeps) and shared by every rig in the
-process. tests/firmware_iface/test_mock_rppp_step.py holds the two to the same trajectory.
+dispatch (5.5x less CPU per tick than the compiled executable in one run, docs/mock_rig.md),
+run compiled by numba (:mod:`~firmware_iface.mock.rppp_kernel`, the same operations: equal bit
+for bit; another 3.5x in the cycle); for any other 4-joint truth a compiled executable
+(:func:`make_step`, compiled ahead of time by :func:`compiled_step`) built once per (topology,
+dt, substeps) and shared by every rig in the process. tests/firmware_iface/test_mock_rppp_step.py
+holds them to the same trajectory.
 """
 
 from __future__ import annotations
