@@ -24,10 +24,12 @@ The load cell at O reads (RigModel convention) ``W_meas = Rᵀ·W + bias + noise
 
 Everything per tick is one call of the step: for an RPPP truth (the mock's topology) the
 Python-float :class:`~firmware_iface.mock.rppp_step.RpppStep`, the same equations with no JAX
-dispatch (5.5x less CPU per tick than the compiled executable in one run, docs/mock_rig.md);
-for any other 4-joint truth a compiled executable (:func:`make_step`, compiled ahead of time by
-:func:`compiled_step`) built once per (topology, dt, substeps) and shared by every rig in the
-process. tests/firmware_iface/test_mock_rppp_step.py holds the two to the same trajectory.
+dispatch (5.5x less CPU per tick than the compiled executable in one run, docs/mock_rig.md),
+run compiled by numba (:mod:`~firmware_iface.mock.rppp_kernel`, the same operations: equal bit
+for bit; another 3.5x in the cycle); for any other 4-joint truth a compiled executable
+(:func:`make_step`, compiled ahead of time by :func:`compiled_step`) built once per (topology,
+dt, substeps) and shared by every rig in the process. tests/firmware_iface/test_mock_rppp_step.py
+holds them to the same trajectory.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
+import sys
+import threading
 from collections.abc import Sequence
 
 import jax
@@ -154,10 +158,13 @@ class Plant:
     friction included; 0 for a braked axis; NumPy copies) and ``wrench`` (true base wrench at O,
     O's axes, a 6-tuple of floats).
 
-    The step: for an RPPP (every catalog design and its truth) the Python-float
-    :class:`~firmware_iface.mock.rppp_step.RpppStep` (same equations, no JAX dispatch; tested
-    against the compiled step); for any other 4-joint truth the compiled JAX :func:`make_step`.
-    ``jax_step=True`` forces the JAX step (tests compare the two).
+    The step: for an RPPP (every catalog design and its truth) the
+    :class:`~firmware_iface.mock.rppp_step.RpppStep` equations (no JAX dispatch; tested
+    against the compiled JAX step), compiled with numba
+    (:mod:`~firmware_iface.mock.rppp_kernel`, bit-for-bit the Python-float step in the tests;
+    loaded in the background on a process's first rig, :meth:`wait_compiled`);
+    for any other 4-joint truth the compiled JAX :func:`make_step`. ``jax_step=True`` forces
+    the JAX step, ``python_step=True`` the Python-float one (tests compare the three).
     """
 
     def __init__(
@@ -168,6 +175,7 @@ class Plant:
         substeps: int = 4,
         q0: Sequence[float] | None = None,
         jax_step: bool = False,
+        python_step: bool = False,
     ) -> None:
         self.truth = truth
         self.mech = truth.mechanism
@@ -196,12 +204,50 @@ class Plant:
                 self.visc, self.coul, COULOMB_VELOCITY,
             )  # fmt: skip
             self._step = fast.step
+            if not python_step:
+                self._use_compiled(fast)
         else:
             compiled = compiled_step(self.dt, self._substeps, self.mech, self._params, 5 * n)
             self._step = functools.partial(self._jax_step, compiled)
         # the wrench at rest, through the same step (braked everywhere: nothing moves)
         z = (0.0,) * n
         self.wrench: tuple[float, ...] = tuple(self._step(self._q, z, self._q, z, z)[4])
+
+    def _use_compiled(self, fast) -> None:
+        """Switch to the compiled tick (:mod:`~firmware_iface.mock.rppp_kernel`), now if this
+        process has it already, else from a background thread once numba is imported and the
+        machine code loaded (≈ 1 s; compiling it after an install, several): a rig starts at
+        once and runs the Python-float tick, bit for bit the same, until then."""
+        self._kernel_ready = threading.Event()
+        self.compiled = False  #: the compiled tick runs (set by the loader)
+        # (a module another thread is still importing has no `tick` yet)
+        kernel = sys.modules.get("firmware_iface.mock.rppp_kernel")
+        tick = getattr(kernel, "tick", None)
+        if tick is not None and tick.signatures:  # loaded and compiled: no wait
+            self._step = kernel.CompiledRpppStep(fast).step
+            self.compiled = True
+            self._kernel_ready.set()
+            return
+        threading.Thread(
+            target=self._load_compiled, args=(fast,), name="rppp-kernel", daemon=True
+        ).start()
+
+    def _load_compiled(self, fast) -> None:
+        try:
+            from firmware_iface.mock.rppp_kernel import CompiledRpppStep
+
+            self._step = CompiledRpppStep(fast).step  # one attribute: the next tick uses it
+            self.compiled = True
+        except Exception as exc:  # no numba, or it failed: the Python-float tick stays
+            self.kernel_error = f"{type(exc).__name__}: {exc}"
+        finally:
+            self._kernel_ready.set()
+
+    def wait_compiled(self, timeout: float | None = None) -> bool:
+        """Wait up to ``timeout`` s for the compiled tick; ``True`` once the plant runs it
+        (``False`` for a JAX or ``python_step`` plant, or if loading failed: ``kernel_error``)."""
+        ready = getattr(self, "_kernel_ready", None)
+        return ready is not None and ready.wait(timeout) and self.compiled
 
     def _jax_step(self, compiled, q, qd, r, v, on):
         x = np.concatenate([q, qd, r, v, np.asarray(on, dtype=float)])
@@ -215,9 +261,9 @@ class Plant:
     tau = property(lambda self: np.array(self._tau), doc="actuator forces (4,), cycle mean")
 
     def tick(self, target, velocity, servo_on) -> None:
-        target = [float(x) for x in target]
-        velocity = [float(x) for x in velocity]
-        on = [bool(x) for x in servo_on]
+        target = list(map(float, target))
+        velocity = list(map(float, velocity))
+        o1, o2, o3, o4 = on = list(map(bool, servo_on))
         if self.delay_ticks:
             pipe = self._pipe
             pipe.append((target, velocity))
@@ -226,8 +272,8 @@ class Plant:
             r, v = target, velocity
         # a braked axis: its reference is where it stands (no jump when the drive comes back)
         q = self._q
-        r = [r[i] if on[i] else q[i] for i in range(4)]
-        v = [v[i] if on[i] else 0.0 for i in range(4)]
+        r = [r[0] if o1 else q[0], r[1] if o2 else q[1], r[2] if o3 else q[2], r[3] if o4 else q[3]]
+        v = [v[0] if o1 else 0.0, v[1] if o2 else 0.0, v[2] if o3 else 0.0, v[3] if o4 else 0.0]
         self._ref = r
         self._q, self._qd, self._qdd, self._tau, self.wrench = self._step(q, self._qd, r, v, on)
 
@@ -246,7 +292,8 @@ class Plant:
 
     def encoder_counts(self) -> list[float]:
         """:meth:`encoders` as a list of floats (the rig's per-cycle path)."""
-        return [round(x / r) * r for x, r in zip(self._q, self.res, strict=True)]
+        (x1, x2, x3, x4), (r1, r2, r3, r4) = self._q, self.res
+        return [round(x1 / r1) * r1, round(x2 / r2) * r2, round(x3 / r3) * r3, round(x4 / r4) * r4]
 
     def measured(self) -> tuple[list[float], list[float], list[float]]:
         """``(encoder positions, velocities, actuator forces)`` as lists (firmware input)."""
@@ -271,13 +318,17 @@ class LoadCellModel:
 
     def measure(self, W) -> tuple[float, ...]:
         """The sensor's reading of the true wrench ``W`` (6 numbers): a 6-tuple of floats."""
-        fx, fy, fz, mx, my, mz = (float(w) for w in W)
+        fx, fy, fz, mx, my, mz = W
+        fx, fy, fz, mx, my, mz = float(fx), float(fy), float(fz), float(mx), float(my), float(mz)
         (a, b, c), (d, e, f), (g, h, i) = self._R
-        out = (
-            a * fx + b * fy + c * fz, d * fx + e * fy + f * fz, g * fx + h * fy + i * fz,
-            a * mx + b * my + c * mz, d * mx + e * my + f * mz, g * mx + h * my + i * mz,
-        )  # fmt: skip
+        b0, b1, b2, b3, b4, b5 = self._bias
         if self._noisy:
-            noise = (self.rng.normal(0.0, 1.0, 6) * self.noise_std).tolist()
-            return tuple(o + bb + n for o, bb, n in zip(out, self._bias, noise, strict=True))
-        return tuple(o + bb for o, bb in zip(out, self._bias, strict=True))
+            n0, n1, n2, n3, n4, n5 = (self.rng.normal(0.0, 1.0, 6) * self.noise_std).tolist()
+        else:
+            n0 = n1 = n2 = n3 = n4 = n5 = 0.0
+        # (R^T W + bias) + noise, in this order: the same floats as before (x + 0.0 == x)
+        return (
+            a * fx + b * fy + c * fz + b0 + n0, d * fx + e * fy + f * fz + b1 + n1,
+            g * fx + h * fy + i * fz + b2 + n2, a * mx + b * my + c * mz + b3 + n3,
+            d * mx + e * my + f * mz + b4 + n4, g * mx + h * my + i * mz + b5 + n5,
+        )  # fmt: skip
