@@ -34,7 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamics_jax.kinematics import bcast, body_states, cross, mv
+from dynamics_jax import vec3 as v3
+from dynamics_jax.kinematics import BodyStates, Frame, frames, stored
 from dynamics_jax.mechanism import Mechanism
 
 #: Standard gravity (m/s²); gravity points along −y in frame O.
@@ -60,66 +61,86 @@ class BaseMotion(NamedTuple):
 FIXED_BASE = BaseMotion()
 
 
-def _inertia_about_origin(pi: jnp.ndarray) -> jnp.ndarray:
-    """``(nb, 10) → (nb, 3, 3)`` inertia about the body origin from the 10-vector."""
-    s = pi[:, 4:]
-    return jnp.stack(
-        [
-            jnp.stack([s[:, 0], s[:, 1], s[:, 3]], -1),
-            jnp.stack([s[:, 1], s[:, 2], s[:, 4]], -1),
-            jnp.stack([s[:, 3], s[:, 4], s[:, 5]], -1),
-        ],
-        -2,
-    )
+def _root(base: BaseMotion, with_gravity: bool) -> tuple:
+    """Frame O's ``(ω, v, α, a)`` on components; ``a − g`` when gravity is folded in (RNEA)."""
+    w, v, al, a, g = (v3.components(x) for x in base)
+    return (w, v, al, v3.vsub(a, g) if with_gravity else a)
 
 
-def _root(base: BaseMotion, with_gravity: bool):
-    a = base.a - base.gravity if with_gravity else base.a
-    return (base.omega, base.v, base.alpha, a)
+class _Inertial(NamedTuple):
+    """One body's inertial parameters on components: ``m``, ``h = m·c`` and ``I_o`` (body frame)."""
+
+    m: v3.Scalar
+    h: v3.Vec
+    I: v3.Mat
 
 
-def _body_terms(mech, pi, st, nB):
-    """``(m (nb,1,1..), ĥ (nb,3,*B), x ↦ Î·x)`` in O's axes.
+def _inertials(pi, nb: int) -> list[_Inertial]:
+    rows = [
+        v3.components(pi[i] if isinstance(pi, jax.core.Tracer) else np.asarray(pi)[i])
+        for i in range(nb)
+    ]
+    return [_Inertial(r[0], r[1:4], v3.symmetric(r[4:])) for r in rows]
 
-    ``Î·x = R·(I_o·(Rᵀ·x))``: three matrix-vector products per sample instead of forming
-    ``R I_o Rᵀ`` (two 3×3 products and a ``(nb, 3, 3, *B)`` array per use).
-    """
-    m = bcast(pi[:, 0], nB + 1)
-    h = mv(st.R, bcast(pi[:, 1:4], nB))
-    I_o, Rt = bcast(_inertia_about_origin(pi), nB), jnp.swapaxes(st.R, 1, 2)
-    return m, h, lambda x: mv(st.R, mv(I_o, mv(Rt, x)))
+
+def _in_o(f: Frame, b: _Inertial):
+    """``(ĥ, x ↦ Î·x)`` in O's axes: ``ĥ = R h``, ``Î·x = R·(I_o·(Rᵀ·x))``."""
+    return v3.matvec(f.R, b.h), lambda x: v3.matvec(f.R, v3.matvec(b.I, v3.tmatvec(f.R, x)))
 
 
 def _body_wrenches(mech, pi, q, qd, qdd, base: BaseMotion):
-    """Per-body ``(F, M_O)``, each ``(nb, 3, *B)``, and the body states (time-minor layout)."""
-    st = body_states(mech, q, qd, qdd, _root(base, True))
-    m, h, I = _body_terms(mech, pi, st, q.ndim - 1)
-    w, al, a = st.omega, st.alpha, st.a
-    F = m * a + cross(al, h) + cross(w, cross(w, h))
-    M = I(al) + cross(w, I(w)) + cross(h, a) + cross(st.p, F)
-    return F, M, st
+    """Per-body ``(F, M_O)`` on components, and the frames."""
+    fs = frames(mech, q, qd, qdd, _root(base, True))
+    out = []
+    for f, b in zip(fs, _inertials(pi, mech.n_bodies), strict=True):
+        h, I = _in_o(f, b)
+        w, al, a = f.omega, f.alpha, f.a
+        F = v3.vsum(v3.scale(b.m, a), v3.cross(al, h), v3.cross(w, v3.cross(w, h)))
+        M = v3.vsum(I(al), v3.cross(w, I(w)), v3.cross(h, a), v3.cross(f.p, F))
+        out.append((F, M))
+    return out, fs
+
+
+def _batch(q, base) -> tuple[int, ...]:
+    return jnp.broadcast_shapes(q.shape[:-1], *(jnp.shape(x)[:-1] for x in base))
 
 
 def _wrench_single(mech, pi, q, qd, qdd, base):
-    """``W (6, *B)`` for ``q, qd, qdd (n, *B)`` (``B`` may be empty: one sample)."""
-    F, M, _ = _body_wrenches(mech, pi, q, qd, qdd, base)
-    return jnp.concatenate([F.sum(0), M.sum(0)])
+    """``W (*B, 6)`` for ``q, qd, qdd (*B, n)`` (``B`` may be empty: one sample)."""
+    wrenches, _ = _body_wrenches(mech, pi, q, qd, qdd, base)
+    F = v3.vsum(*(F for F, _ in wrenches))
+    M = v3.vsum(*(M for _, M in wrenches))
+    return v3.assemble(F + M, _batch(q, base))
+
+
+def _subtree_sums(parents, per_body: list) -> list:
+    """Each body's value summed with all its descendants' (the backward pass of RNEA)."""
+    acc = list(per_body)
+    for i in reversed(range(len(parents))):  # parents precede children
+        if parents[i] >= 0:
+            acc[parents[i]] = jax.tree.map(v3.add, acc[parents[i]], acc[i])
+    return acc
+
+
+def _projection(kind: str, s: v3.Vec, p: v3.Vec):
+    """``(u, v)`` with joint force ``u·F + v·M`` of the subtree wrench ``(F, M_O)``:
+    ``ŝ·(M − p × F) = ŝ·M − (ŝ × p)·F`` (revolute) or ``ŝ·F`` (prismatic)."""
+    if kind == "revolute":
+        return tuple(v3.neg(x) for x in v3.cross(s, p)), s
+    return s, v3.ZERO
 
 
 def _joint_forces_single(mech, pi, q, qd, qdd, base):
-    """``τ (n, *B)``: axis projection of each joint's subtree wrench."""
-    F, M, st = _body_wrenches(mech, pi, q, qd, qdd, base)
-    idx = np.asarray(mech.dof_bodies, dtype=int)
-    if idx.size == 0:
-        return jnp.zeros((0, *q.shape[1:]))
-    # Backward pass as one product: row j of ``subtree`` selects the bodies carried by joint j.
-    S = jnp.asarray(subtree_matrix(mech.parents)[idx])
-    Fs, Ms = jnp.tensordot(S, F, axes=(1, 0)), jnp.tensordot(S, M, axes=(1, 0))
-    s, p = st.axis[idx], st.p[idx]
-    rev = bcast(jnp.asarray([mech.joint_types[i] == "revolute" for i in idx]), q.ndim - 1)
-    torque = (s * (Ms - cross(p, Fs))).sum(1)
-    force = (s * Fs).sum(1)
-    return jnp.where(rev, torque, force)
+    """``τ (*B, n)``: axis projection of each joint's subtree wrench."""
+    wrenches, fs = _body_wrenches(mech, pi, q, qd, qdd, base)
+    if mech.n_dof == 0:
+        return jnp.zeros((*_batch(q, base), 0))
+    sub = _subtree_sums(mech.parents, wrenches)
+    tau = []
+    for i in mech.dof_bodies:
+        u, v = _projection(mech.joint_types[i], fs[i].axis, fs[i].p)
+        tau.append(v3.add(v3.dot(u, sub[i][0]), v3.dot(v, sub[i][1])))
+    return v3.assemble(tuple(tau), _batch(q, base))
 
 
 def subtree_matrix(parents: tuple[int, ...]) -> np.ndarray:
@@ -133,12 +154,15 @@ def subtree_matrix(parents: tuple[int, ...]) -> np.ndarray:
 
 
 def _momentum_single(mech, pi, q, qd, base):
-    """``[L, H_O] (6, *B)``."""
-    st = body_states(mech, q, qd, jnp.zeros_like(q), _root(base, False))
-    m, h, I = _body_terms(mech, pi, st, q.ndim - 1)
-    L = m * st.v + cross(st.omega, h)
-    H = cross(st.p, L) + cross(h, st.v) + I(st.omega)
-    return jnp.concatenate([L.sum(0), H.sum(0)])
+    """``[L, H_O] (*B, 6)``."""
+    fs = frames(mech, q, qd, jnp.zeros_like(q), _root(base, False))
+    Ls, Hs = [], []
+    for f, b in zip(fs, _inertials(pi, mech.n_bodies), strict=True):
+        h, I = _in_o(f, b)
+        L = v3.vadd(v3.scale(b.m, f.v), v3.cross(f.omega, h))
+        Ls.append(L)
+        Hs.append(v3.vsum(v3.cross(f.p, L), v3.cross(h, f.v), I(f.omega)))
+    return v3.assemble(v3.vsum(*Ls) + v3.vsum(*Hs), _batch(q, base))
 
 
 def _directional(f, x, basis):
@@ -151,23 +175,24 @@ def _directional(f, x, basis):
 
 
 def _dof_basis(q):
-    n = q.shape[0]
-    return jnp.broadcast_to(bcast(jnp.eye(n), q.ndim - 1), (n, *q.shape))
+    """The unit ``q̈`` of each joint, ``(n, *B, n)``."""
+    n = q.shape[-1]
+    return jnp.broadcast_to(jnp.eye(n).reshape((n,) + (1,) * (q.ndim - 1) + (n,)), (n, *q.shape))
 
 
 def _mass_single(mech, pi, q, base):
-    """``M (n, n, *B)``."""
+    """``M (*B, n, n)``: column ``k`` is ``τ`` for the unit ``q̈_k`` at rest."""
     z = jnp.zeros_like(q)
     cols = _directional(lambda a: _joint_forces_single(mech, pi, q, z, a, base), z, _dof_basis(q))
-    return jnp.swapaxes(cols, 0, 1)
+    return jnp.moveaxis(cols, 0, -1)
 
 
 def _affine_single(mech, pi, q, qd, base):
-    """``[A | b] (6, n + 1, *B)``."""
+    """``[A | b] (*B, 6, n + 1)``."""
     z = jnp.zeros_like(q)
     cols = _directional(lambda a: _wrench_single(mech, pi, q, qd, a, base), z, _dof_basis(q))
     b = _wrench_single(mech, pi, q, qd, z, base)
-    return jnp.concatenate([jnp.swapaxes(cols, 0, 1), b[:, None]], 1)
+    return jnp.concatenate([jnp.moveaxis(cols, 0, -1), b[..., None]], -1)
 
 
 #: ``E[e]``: the symmetric matrix of inertia entry ``e`` (:data:`INERTIA_ORDER`), ``(6, 3, 3)``.
@@ -177,65 +202,76 @@ for _e, (_r, _c) in enumerate(((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))):
 
 
 def _parameter_columns(mech, q, qd, qdd, base):
-    """``∂(F_i, M_i)/∂π_i`` of every body, in closed form: ``F, M (nb, 10, 3, *B)``.
+    """``∂(F_i, M_i)/∂π_i`` of every body, in closed form: ``F, M (*B, nb, 10, 3)``, and the
+    frames as arrays.
 
     The body wrench is linear in ``π_i = [m, h, I_o]`` (module docstring), so its columns are
     ``m: (a, p × a)``; ``h_k`` with ``c = R e_k``: ``F = α × c + ω × (ω × c)``,
     ``M = c × a + p × F``; ``I_e`` with ``E_e`` the entry's symmetric basis matrix: ``F = 0``,
     ``M = R (E_e Rᵀα + Rᵀω × E_e Rᵀω)``. Exact, and no derivatives are traced.
+
+    Unlike the fused kernels, the hundreds of output columns are array operations over the
+    bodies and columns at once, on the frames stored once per body
+    (:func:`~dynamics_jax.kinematics.stored`): a fused loop per column would recompute the
+    kinematics for each, and compile for minutes.
     """
-    st = body_states(mech, q, qd, qdd, _root(base, True))
-    nb, B = mech.n_bodies, q.shape[1:]
+    batch = _batch(q, base)
+    fs = frames(mech, q, qd, qdd, _root(base, True), store=lambda f: stored(f, batch))
+    st = BodyStates(*(_body_axis([f[k] for f in fs], batch) for k in range(7)))
     R, p, w, al, a = st.R, st.p, st.omega, st.alpha, st.a
-    Fs, Ms = [a], [cross(p, a)]
-    for k in range(3):
-        c = R[:, :, k]
-        F = cross(al, c) + cross(w, cross(w, c))
-        Fs.append(F)
-        Ms.append(cross(c, a) + cross(p, F))
-    Rt = jnp.swapaxes(R, 1, 2)
-    wb, alb = mv(Rt, w), mv(Rt, al)
+    c = jnp.swapaxes(R, -1, -2)  # c[..., k, :] = R e_k, the body axes in O
+    Fh = jnp.cross(al[..., None, :], c) + jnp.cross(w[..., None, :], jnp.cross(w[..., None, :], c))
+    Mh = jnp.cross(c, a[..., None, :]) + jnp.cross(p[..., None, :], Fh)
+    wb, alb = jnp.einsum("...ij,...i->...j", R, w), jnp.einsum("...ij,...i->...j", R, al)
     E = jnp.asarray(_INERTIA_BASIS)
-
-    def per_entry(x):  # (nb, 3, *B) -> (nb·6, 3, *B): E_e·x for every entry e
-        return jnp.einsum("erc,bc...->ber...", E, x).reshape(nb * 6, 3, *B)
-
-    def six(x):  # repeat a per-body array for the six entries
-        return jnp.repeat(x, 6, axis=0)
-
-    n_b = per_entry(alb) + cross(six(wb), per_entry(wb))
-    M_I = mv(six(R), n_b).reshape(nb, 6, 3, *B)
-    F = jnp.concatenate([jnp.stack(Fs, 1), jnp.zeros_like(M_I)], 1)
-    M = jnp.concatenate([jnp.stack(Ms, 1), M_I], 1)
+    Ew, Eal = jnp.einsum("erc,...c->...er", E, wb), jnp.einsum("erc,...c->...er", E, alb)
+    MI = jnp.einsum("...ij,...ej->...ei", R, Eal + jnp.cross(wb[..., None, :], Ew))
+    F = jnp.concatenate([a[..., None, :], Fh, jnp.zeros_like(MI)], -2)
+    M = jnp.concatenate([jnp.cross(p, a)[..., None, :], Mh, MI], -2)
     return F, M, st
 
 
+def _body_axis(per_body: list, batch) -> jnp.ndarray:
+    """Per-body components (nested tuples) → ``(*B, nb, ...)`` with the components last."""
+
+    def arr(x):
+        if isinstance(x, tuple):
+            return jnp.stack([arr(c) for c in x], -1)
+        return jnp.broadcast_to(jnp.asarray(x, dtype=jnp.float64), batch)
+
+    def matrix(x):  # rows of components: stack the columns first, then the rows
+        return jnp.stack([arr(r) for r in x], -2) if isinstance(x[0], tuple) else arr(x)
+
+    return jnp.stack([matrix(x) for x in per_body], len(batch))
+
+
 def _regressor_wrench_single(mech, pi, q, qd, qdd, base):
-    """``Y (6, 10·nb, *B)`` with ``W = Y·π``: the body columns side by side."""
+    """``Y (*B, 6, 10·nb)`` with ``W = Y·π``: the body columns side by side."""
     F, M, _ = _parameter_columns(mech, q, qd, qdd, base)
-    Y = jnp.concatenate([F, M], 2)  # (nb, 10, 6, *B)
-    return jnp.moveaxis(Y, 2, 0).reshape(6, 10 * mech.n_bodies, *q.shape[1:])
+    Y = jnp.concatenate([F, M], -1)  # (*B, nb, 10, 6)
+    return jnp.moveaxis(Y, -1, -3).reshape(*Y.shape[:-3], 6, 10 * mech.n_bodies)
 
 
 def _regressor_joint_single(mech, pi, q, qd, qdd, base):
-    """``Y (n, 10·nb, *B)`` with ``τ = Y·π``: body ``i``'s columns reach joint ``j`` when ``j``
+    """``Y (*B, n, 10·nb)`` with ``τ = Y·π``: body ``i``'s columns reach joint ``j`` when ``j``
     carries ``i`` (``subtree_matrix``), as ``ŝ·(M − p_j × F) = ŝ·M − (ŝ × p_j)·F`` (revolute) or
     ``ŝ·F`` (prismatic)."""
     F, M, st = _parameter_columns(mech, q, qd, qdd, base)
     idx = np.asarray(mech.dof_bodies, dtype=int)
-    nb, B = mech.n_bodies, q.shape[1:]
+    nb, B = mech.n_bodies, F.shape[:-3]
     if idx.size == 0:
-        return jnp.zeros((0, 10 * nb, *B))
-    s, p = st.axis[idx], st.p[idx]
-    rev = bcast(jnp.asarray([mech.joint_types[i] == "revolute" for i in idx], float), len(B) + 1)
-    u = jnp.where(rev > 0, -cross(s, p), s)  # multiplies F
+        return jnp.zeros((*B, 0, 10 * nb))
+    s, p = st.axis[..., idx, :], st.p[..., idx, :]
+    rev = jnp.asarray([mech.joint_types[i] == "revolute" for i in idx], float)[:, None]
+    u = jnp.where(rev > 0, -jnp.cross(s, p), s)  # multiplies F, (*B, n, 3)
     v = rev * s  # multiplies M
-    tau = (u[:, None, None] * F[None]).sum(3) + (v[:, None, None] * M[None]).sum(3)
-    S = bcast(jnp.asarray(subtree_matrix(mech.parents)[idx]), len(B) + 1)  # (n, nb, 1, ...)
-    return (S * tau).reshape(idx.size, 10 * nb, *B)
+    tau = jnp.einsum("...jc,...ikc->...jik", u, F) + jnp.einsum("...jc,...ikc->...jik", v, M)
+    S = jnp.asarray(subtree_matrix(mech.parents)[idx])[:, :, None]  # (n, nb, 1)
+    return (S * tau).reshape(*B, idx.size, 10 * nb)
 
 
-#: Kernels in the time-minor layout, by name; :func:`_evaluate` reshapes and compiles them.
+#: Kernels on time-first ``(T, n)`` (or one-sample ``(n,)``) inputs, by name; :func:`_evaluate`
+#: flattens the leading axes and compiles them.
 _KERNELS = {
     "wrench": _wrench_single,
     "joint": _joint_forces_single,
@@ -247,33 +283,34 @@ _KERNELS = {
 }
 
 
-#: Samples per block of the blocked evaluation. The kernels materialise their per-body
-#: intermediates (about 1.8 kB per sample for the RPPP, 4.9 kB for the 13-joint tree, from XLA's
-#: memory analysis); a block of this size keeps them in the core's L2 cache, so the cost per
-#: sample stays nearly flat from 10^3 to 10^6 samples instead of growing 5-10x (docs/dynamics.md).
+#: Kernels that run block by block (:func:`_blocked`) on long batches: the regressors, whose
+#: stored frames (``kinematics.stored``, 21 numbers per body and sample) and hundreds of output
+#: columns are written to memory; a block of :data:`BLOCK` samples keeps them in the core's L2
+#: cache. The other kernels are one fused loop that keeps everything in registers: their cost
+#: per sample is flat without blocks (docs/dynamics.md, "Kernel layout").
+BLOCKED = frozenset({"regressor_wrench", "regressor_joint"})
 BLOCK = 1024
 
 
 def _flat(arrays, base):
-    """Time-first ``(T, k)`` views of the inputs and the leading shape they broadcast to."""
+    """``(T, k)`` views of the inputs (time first), and the leading shape they broadcast to.
+
+    A base-motion field without leading axes stays ``(3,)``: a constant (the fixed base's
+    gravity) is folded into the kernel only while it is not broadcast."""
     n = arrays[0].shape[-1]
     lead = jnp.broadcast_shapes(*(x.shape[:-1] for x in arrays), *(b.shape[:-1] for b in base))
     T = int(np.prod(lead))
     flat = [jnp.broadcast_to(x, (*lead, n)).reshape((T, n)) for x in arrays]
-    fb = BaseMotion(*(jnp.broadcast_to(b, (*lead, 3)).reshape((T, 3)) for b in base))
+    fb = BaseMotion(
+        *(b if b.ndim == 1 else jnp.broadcast_to(b, (*lead, 3)).reshape((T, 3)) for b in base)
+    )
     return lead, T, flat, fb
-
-
-def _run(kernel, mech, pi, xs, b):
-    """The kernel on time-first ``(t, k)`` inputs → ``(t, *out)`` (time-minor inside)."""
-    out = _KERNELS[kernel](mech, pi, *(x.T for x in xs), BaseMotion(*(v.T for v in b)))
-    return jnp.moveaxis(out, -1, 0)
 
 
 def _whole(kernel, mech, pi, arrays, base):
     """All samples in one program (what the derivatives are taken of)."""
     lead, _, flat, fb = _flat(arrays, base)
-    out = _run(kernel, mech, pi, flat, fb)
+    out = _KERNELS[kernel](mech, pi, *flat, fb)
     return out.reshape(lead + out.shape[1:])
 
 
@@ -292,10 +329,16 @@ def _blocked(kernel, mech, pi, arrays, base):
         x = jnp.pad(x, ((0, nblk * BLOCK - T), (0, 0)))
         return x.reshape(nblk, BLOCK, x.shape[-1])
 
-    out = jax.lax.map(
-        lambda a: _run(kernel, mech, pi, *a),
-        (tuple(blocks(x) for x in flat), BaseMotion(*map(blocks, fb))),
-    )
+    moving = [i for i, b in enumerate(fb) if b.ndim > 1]  # the rest stay (3,) constants
+
+    def one_block(a):
+        xs, bs = a
+        fields = list(fb)
+        for i, b in zip(moving, bs, strict=True):
+            fields[i] = b
+        return _KERNELS[kernel](mech, pi, *xs, BaseMotion(*fields))
+
+    out = jax.lax.map(one_block, (tuple(map(blocks, flat)), tuple(blocks(fb[i]) for i in moving)))
     out = out.reshape(nblk * BLOCK, *out.shape[2:])[:T]
     return out.reshape(lead + out.shape[1:])
 
@@ -305,22 +348,29 @@ def _blocked_jvp(kernel, primals, tangents):
     return jax.jvp(functools.partial(_whole, kernel), primals, tangents)
 
 
-@functools.partial(jax.jit, static_argnames=("kernel",))
+#: XLA:CPU options of the compiled kernels: the classic loop emitters. On the 13-joint tree's
+#: ~7,500-operation fused loop the default (MLIR) fusion emitters compiled 2-3x longer and ran
+#: about 2x slower (docs/dynamics.md, "Kernel layout"); a kernel called inside another jitted
+#: function is compiled with that function's options.
+KERNEL_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@functools.partial(jax.jit, static_argnames=("kernel",), compiler_options=KERNEL_COMPILER_OPTIONS)
 def _evaluate(kernel: str, mech: Mechanism, pi, arrays: tuple, base: BaseMotion):
     """Run ``_KERNELS[kernel]`` on time-first inputs ``(..., n)``; outputs ``(..., *out)``.
 
-    The leading axes are flattened and moved last (time-minor) for the kernel, then restored;
-    batches longer than :data:`BLOCK` samples run block by block (:func:`_blocked`).
-    Compiled once per (kernel, topology, shapes): new parameter values reuse the compiled code.
+    The leading axes are flattened to one; the regressors run block by block on batches longer
+    than :data:`BLOCK` samples (:func:`_blocked`). Compiled once per (kernel, topology,
+    shapes): new parameter values reuse the compiled code.
     """
     pi = mech.inertial_vector() if pi is None else pi
-    base = FIXED_BASE if base is None else base  # None: a compile-time constant, fewer arguments
+    base = FIXED_BASE if base is None else base  # None: a compile-time constant, folded in
     lead = jnp.broadcast_shapes(*(x.shape[:-1] for x in arrays), *(b.shape[:-1] for b in base))
     if not lead:  # one sample: no batch axis at all (the smallest program, lowest latency)
         return _KERNELS[kernel](mech, pi, *arrays, base)
-    if int(np.prod(lead)) <= BLOCK:
-        return _whole(kernel, mech, pi, arrays, base)
-    return _blocked(kernel, mech, pi, arrays, base)
+    if kernel in BLOCKED and int(np.prod(lead)) > BLOCK:
+        return _blocked(kernel, mech, pi, arrays, base)
+    return _whole(kernel, mech, pi, arrays, base)
 
 
 def _call(kernel: str, mech: Mechanism, arrays, base: BaseMotion | None, pi=None):

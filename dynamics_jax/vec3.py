@@ -1,0 +1,182 @@
+"""3-vectors and 3×3 rotations on components, with the constants folded at trace time.
+
+The rigid-body kernels (:mod:`dynamics_jax.kinematics`, :mod:`dynamics_jax.dynamics`) never
+build an array of vectors or matrices: a vector is a tuple of three components, a rotation a
+tuple of three rows, and each component is either an array over the samples (``(*B)``, any
+batch shape, or ``()`` for one sample) or a Python ``float``. The whole tree, unrolled body by
+body at trace time (the topology is static), is then one elementwise expression per output
+component, which XLA fuses into a single loop over the samples: no per-sample 3×3 or 6×6
+intermediate is ever written to memory, so the cost per sample is flat in the batch size
+(docs/dynamics.md, "Kernel layout").
+
+Python floats are the compile-time constants: the identity of frame O, a fixed base's zero
+motion, gravity, and every number of a mechanism that is not traced (``SingleSample`` closes
+over it). :func:`mul` and :func:`add` fold them (``0·x = 0``, ``1·x = x``, ``0 + x = x``), so a
+prismatic joint's constant rotation or an axis along ``y`` costs no arithmetic. (Folding
+``0·x`` drops a NaN or inf in ``x`` from that one term; the kernels' inputs are finite.)
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+Scalar = float | jax.Array
+Vec = tuple[Scalar, Scalar, Scalar]
+Mat = tuple[Vec, Vec, Vec]  # rows
+
+ZERO: Vec = (0.0, 0.0, 0.0)
+EYE: Mat = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def constant(x) -> Scalar | np.ndarray:
+    """``x`` as Python floats when it is known at trace time (not a tracer), else unchanged."""
+    if isinstance(x, jax.core.Tracer):
+        return x
+    a = np.asarray(x, dtype=np.float64)
+    return float(a) if a.ndim == 0 else a
+
+
+def components(x) -> tuple:
+    """Split ``x (*B, k)`` along its last axis into ``k`` components ``(*B)`` (Python floats
+    when ``x`` is a constant of shape ``(k,)``)."""
+    c = constant(x)
+    if isinstance(c, float):
+        raise ValueError("components: a vector needs at least one axis")
+    if isinstance(c, np.ndarray):
+        if c.ndim == 1:
+            return tuple(float(v) for v in c)
+        c = jax.numpy.asarray(c)
+    return tuple(c[..., i] for i in range(c.shape[-1]))
+
+
+def assemble(comps: tuple, batch: tuple[int, ...]) -> jax.Array:
+    """Components ``(*B)`` (or floats) → one array ``(*B, k)``, the components last.
+
+    Written as ``Σ_j [k == j]·x_j`` over an iota rather than a stack: XLA:CPU has no multi-output
+    loop fusion, and a concatenate's fused loop evaluates, for every output element, the whole
+    expression of its one component, so the shared kinematics would be recomputed ``k`` times
+    per sample. Here the loop over the minor axis ``k`` is innermost and every ``x_j`` depends
+    on the sample only, so LLVM hoists them out of it: each sample's expression is evaluated
+    once, and the output is written in the project's time-first layout directly. The selects
+    cost ``k²`` per sample, which is why this serves outputs of a few dozen components.
+    """
+    jnp = jax.numpy
+    xs = [jnp.broadcast_to(jnp.asarray(c, dtype=jnp.float64), batch) for c in comps]
+    k = jax.lax.broadcasted_iota(jnp.int32, (*batch, len(xs)), len(batch))
+    out = jnp.zeros((*batch, len(xs)))
+    for j, x in enumerate(xs):
+        out = jnp.where(k == j, x[..., None], out)
+    return out
+
+
+def mul(a: Scalar, b: Scalar) -> Scalar:
+    if isinstance(a, float):
+        if a == 0.0:
+            return 0.0
+        if a == 1.0:
+            return b
+        if a == -1.0:
+            return neg(b)
+    if isinstance(b, float):
+        if b == 0.0:
+            return 0.0
+        if b == 1.0:
+            return a
+        if b == -1.0:
+            return neg(a)
+    return a * b
+
+
+def neg(a: Scalar) -> Scalar:
+    return -a
+
+
+def add(a: Scalar, b: Scalar) -> Scalar:
+    if isinstance(a, float) and a == 0.0:
+        return b
+    if isinstance(b, float) and b == 0.0:
+        return a
+    return a + b
+
+
+def sub(a: Scalar, b: Scalar) -> Scalar:
+    if isinstance(b, float) and b == 0.0:
+        return a
+    if isinstance(a, float) and a == 0.0:
+        return neg(b)
+    return a - b
+
+
+def total(*xs: Scalar) -> Scalar:
+    out: Scalar = 0.0
+    for x in xs:
+        out = add(out, x)
+    return out
+
+
+def vadd(a: Vec, b: Vec) -> Vec:
+    return (add(a[0], b[0]), add(a[1], b[1]), add(a[2], b[2]))
+
+
+def vsub(a: Vec, b: Vec) -> Vec:
+    return (sub(a[0], b[0]), sub(a[1], b[1]), sub(a[2], b[2]))
+
+
+def vsum(*vs: Vec) -> Vec:
+    return tuple(total(*(v[k] for v in vs)) for k in range(3))  # type: ignore[return-value]
+
+
+def scale(s: Scalar, a: Vec) -> Vec:
+    return (mul(s, a[0]), mul(s, a[1]), mul(s, a[2]))
+
+
+def dot(a: Vec, b: Vec) -> Scalar:
+    return total(mul(a[0], b[0]), mul(a[1], b[1]), mul(a[2], b[2]))
+
+
+def cross(a: Vec, b: Vec) -> Vec:
+    return (
+        sub(mul(a[1], b[2]), mul(a[2], b[1])),
+        sub(mul(a[2], b[0]), mul(a[0], b[2])),
+        sub(mul(a[0], b[1]), mul(a[1], b[0])),
+    )
+
+
+def matvec(R: Mat, v: Vec) -> Vec:
+    """``R v``."""
+    return (dot(R[0], v), dot(R[1], v), dot(R[2], v))
+
+
+def tmatvec(R: Mat, v: Vec) -> Vec:
+    """``Rᵀ v``."""
+    return vsum(scale(v[0], R[0]), scale(v[1], R[1]), scale(v[2], R[2]))
+
+
+def column(R: Mat, k: int) -> Vec:
+    return (R[0][k], R[1][k], R[2][k])
+
+
+def matmul(A: Mat, B: Mat) -> Mat:
+    """``A B``."""
+    cols = [column(B, k) for k in range(3)]
+    return tuple(tuple(dot(A[r], cols[k]) for k in range(3)) for r in range(3))  # type: ignore[return-value]
+
+
+def symmetric(six) -> Mat:
+    """``[xx, xy, yy, xz, yz, zz]`` (:data:`dynamics_jax.mechanism.INERTIA_ORDER`) → matrix."""
+    xx, xy, yy, xz, yz, zz = six
+    return ((xx, xy, xz), (xy, yy, yz), (xz, yz, zz))
+
+
+def axis_rotation(s: Vec, cos: Scalar, sin: Scalar) -> Mat:
+    """Rotation by an angle about the unit axis ``s`` (Rodrigues, with ``K² = s sᵀ − I``):
+    ``R = cos·I + sin·[s]× + (1 − cos)·s sᵀ``."""
+    c1 = sub(1.0, cos)
+    x, y, z = s
+    k = (mul(c1, x), mul(c1, y), mul(c1, z))
+    return (
+        (add(cos, mul(k[0], x)), sub(mul(k[0], y), mul(sin, z)), add(mul(k[0], z), mul(sin, y))),
+        (add(mul(k[1], x), mul(sin, z)), add(cos, mul(k[1], y)), sub(mul(k[1], z), mul(sin, x))),
+        (sub(mul(k[2], x), mul(sin, y)), add(mul(k[2], y), mul(sin, x)), add(cos, mul(k[2], z))),
+    )
