@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamics_jax import vec3 as v3
-from dynamics_jax.kinematics import BodyStates, Frame, frames, stored
+from dynamics_jax.kinematics import Frame, bcast, body_states, cross, frames, mv
 from dynamics_jax.mechanism import Mechanism
 
 #: Standard gravity (m/s²); gravity points along −y in frame O.
@@ -202,72 +202,83 @@ for _e, (_r, _c) in enumerate(((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))):
 
 
 def _parameter_columns(mech, q, qd, qdd, base):
-    """``∂(F_i, M_i)/∂π_i`` of every body, in closed form: ``F, M (*B, nb, 10, 3)``, and the
-    frames as arrays.
+    """``∂(F_i, M_i)/∂π_i`` of every body, in closed form: ``F, M (nb, 10, 3, *B)``.
 
     The body wrench is linear in ``π_i = [m, h, I_o]`` (module docstring), so its columns are
     ``m: (a, p × a)``; ``h_k`` with ``c = R e_k``: ``F = α × c + ω × (ω × c)``,
     ``M = c × a + p × F``; ``I_e`` with ``E_e`` the entry's symmetric basis matrix: ``F = 0``,
     ``M = R (E_e Rᵀα + Rᵀω × E_e Rᵀω)``. Exact, and no derivatives are traced.
-
-    Unlike the fused kernels, the hundreds of output columns are array operations over the
-    bodies and columns at once, on the frames stored once per body
-    (:func:`~dynamics_jax.kinematics.stored`): a fused loop per column would recompute the
-    kinematics for each, and compile for minutes.
     """
-    batch = _batch(q, base)
-    fs = frames(mech, q, qd, qdd, _root(base, True), store=lambda f: stored(f, batch))
-    st = BodyStates(*(_body_axis([f[k] for f in fs], batch) for k in range(7)))
+    st = body_states(mech, q, qd, qdd, (base.omega, base.v, base.alpha, base.a - base.gravity))
+    nb, B = mech.n_bodies, q.shape[1:]
     R, p, w, al, a = st.R, st.p, st.omega, st.alpha, st.a
-    c = jnp.swapaxes(R, -1, -2)  # c[..., k, :] = R e_k, the body axes in O
-    Fh = jnp.cross(al[..., None, :], c) + jnp.cross(w[..., None, :], jnp.cross(w[..., None, :], c))
-    Mh = jnp.cross(c, a[..., None, :]) + jnp.cross(p[..., None, :], Fh)
-    wb, alb = jnp.einsum("...ij,...i->...j", R, w), jnp.einsum("...ij,...i->...j", R, al)
+    Fs, Ms = [a], [cross(p, a)]
+    for k in range(3):
+        c = R[:, :, k]
+        F = cross(al, c) + cross(w, cross(w, c))
+        Fs.append(F)
+        Ms.append(cross(c, a) + cross(p, F))
+    Rt = jnp.swapaxes(R, 1, 2)
+    wb, alb = mv(Rt, w), mv(Rt, al)
     E = jnp.asarray(_INERTIA_BASIS)
-    Ew, Eal = jnp.einsum("erc,...c->...er", E, wb), jnp.einsum("erc,...c->...er", E, alb)
-    MI = jnp.einsum("...ij,...ej->...ei", R, Eal + jnp.cross(wb[..., None, :], Ew))
-    F = jnp.concatenate([a[..., None, :], Fh, jnp.zeros_like(MI)], -2)
-    M = jnp.concatenate([jnp.cross(p, a)[..., None, :], Mh, MI], -2)
+
+    def per_entry(x):  # (nb, 3, *B) -> (nb·6, 3, *B): E_e·x for every entry e
+        return jnp.einsum("erc,bc...->ber...", E, x).reshape(nb * 6, 3, *B)
+
+    def six(x):  # repeat a per-body array for the six entries
+        return jnp.repeat(x, 6, axis=0)
+
+    n_b = per_entry(alb) + cross(six(wb), per_entry(wb))
+    M_I = mv(six(R), n_b).reshape(nb, 6, 3, *B)
+    F = jnp.concatenate([jnp.stack(Fs, 1), jnp.zeros_like(M_I)], 1)
+    M = jnp.concatenate([jnp.stack(Ms, 1), M_I], 1)
     return F, M, st
 
 
-def _body_axis(per_body: list, batch) -> jnp.ndarray:
-    """Per-body components (nested tuples) → ``(*B, nb, ...)`` with the components last."""
-
-    def arr(x):
-        if isinstance(x, tuple):
-            return jnp.stack([arr(c) for c in x], -1)
-        return jnp.broadcast_to(jnp.asarray(x, dtype=jnp.float64), batch)
-
-    def matrix(x):  # rows of components: stack the columns first, then the rows
-        return jnp.stack([arr(r) for r in x], -2) if isinstance(x[0], tuple) else arr(x)
-
-    return jnp.stack([matrix(x) for x in per_body], len(batch))
-
-
-def _regressor_wrench_single(mech, pi, q, qd, qdd, base):
-    """``Y (*B, 6, 10·nb)`` with ``W = Y·π``: the body columns side by side."""
+def _regressor_wrench_minor(mech, pi, q, qd, qdd, base):
+    """``Y (6, 10·nb, *B)`` with ``W = Y·π``: the body columns side by side."""
     F, M, _ = _parameter_columns(mech, q, qd, qdd, base)
-    Y = jnp.concatenate([F, M], -1)  # (*B, nb, 10, 6)
-    return jnp.moveaxis(Y, -1, -3).reshape(*Y.shape[:-3], 6, 10 * mech.n_bodies)
+    Y = jnp.concatenate([F, M], 2)  # (nb, 10, 6, *B)
+    return jnp.moveaxis(Y, 2, 0).reshape(6, 10 * mech.n_bodies, *q.shape[1:])
 
 
-def _regressor_joint_single(mech, pi, q, qd, qdd, base):
-    """``Y (*B, n, 10·nb)`` with ``τ = Y·π``: body ``i``'s columns reach joint ``j`` when ``j``
+def _regressor_joint_minor(mech, pi, q, qd, qdd, base):
+    """``Y (n, 10·nb, *B)`` with ``τ = Y·π``: body ``i``'s columns reach joint ``j`` when ``j``
     carries ``i`` (``subtree_matrix``), as ``ŝ·(M − p_j × F) = ŝ·M − (ŝ × p_j)·F`` (revolute) or
     ``ŝ·F`` (prismatic)."""
     F, M, st = _parameter_columns(mech, q, qd, qdd, base)
     idx = np.asarray(mech.dof_bodies, dtype=int)
-    nb, B = mech.n_bodies, F.shape[:-3]
+    nb, B = mech.n_bodies, q.shape[1:]
     if idx.size == 0:
-        return jnp.zeros((*B, 0, 10 * nb))
-    s, p = st.axis[..., idx, :], st.p[..., idx, :]
-    rev = jnp.asarray([mech.joint_types[i] == "revolute" for i in idx], float)[:, None]
-    u = jnp.where(rev > 0, -jnp.cross(s, p), s)  # multiplies F, (*B, n, 3)
+        return jnp.zeros((0, 10 * nb, *B))
+    s, p = st.axis[idx], st.p[idx]
+    rev = bcast(jnp.asarray([mech.joint_types[i] == "revolute" for i in idx], float), len(B) + 1)
+    u = jnp.where(rev > 0, -cross(s, p), s)  # multiplies F
     v = rev * s  # multiplies M
-    tau = jnp.einsum("...jc,...ikc->...jik", u, F) + jnp.einsum("...jc,...ikc->...jik", v, M)
-    S = jnp.asarray(subtree_matrix(mech.parents)[idx])[:, :, None]  # (n, nb, 1)
-    return (S * tau).reshape(*B, idx.size, 10 * nb)
+    tau = (u[:, None, None] * F[None]).sum(3) + (v[:, None, None] * M[None]).sum(3)
+    S = bcast(jnp.asarray(subtree_matrix(mech.parents)[idx]), len(B) + 1)  # (n, nb, 1, ...)
+    return (S * tau).reshape(idx.size, 10 * nb, *B)
+
+
+def _time_first(kernel):
+    """A time-minor kernel (``q (n, *B)`` → ``(..., *B)``) on time-first ``(*B, n)`` inputs."""
+
+    def run(mech, pi, q, qd, qdd, base):
+        nB = q.ndim - 1
+        base = BaseMotion(
+            *(
+                bcast(x, nB) if x.ndim == 1 else jnp.moveaxis(x, -1, 0)
+                for x in map(jnp.asarray, base)
+            )
+        )
+        out = kernel(mech, pi, *(jnp.moveaxis(x, -1, 0) for x in (q, qd, qdd)), base)
+        return jnp.moveaxis(out, tuple(range(out.ndim - nB, out.ndim)), tuple(range(nB)))
+
+    return run
+
+
+_regressor_wrench_single = _time_first(_regressor_wrench_minor)
+_regressor_joint_single = _time_first(_regressor_joint_minor)
 
 
 #: Kernels on time-first ``(T, n)`` (or one-sample ``(n,)``) inputs, by name; :func:`_evaluate`
@@ -348,14 +359,7 @@ def _blocked_jvp(kernel, primals, tangents):
     return jax.jvp(functools.partial(_whole, kernel), primals, tangents)
 
 
-#: XLA:CPU options of the compiled kernels: the classic loop emitters. On the 13-joint tree's
-#: ~7,500-operation fused loop the default (MLIR) fusion emitters compiled 2-3x longer and ran
-#: about 2x slower (docs/dynamics.md, "Kernel layout"); a kernel called inside another jitted
-#: function is compiled with that function's options.
-KERNEL_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-
-
-@functools.partial(jax.jit, static_argnames=("kernel",), compiler_options=KERNEL_COMPILER_OPTIONS)
+@functools.partial(jax.jit, static_argnames=("kernel",))
 def _evaluate(kernel: str, mech: Mechanism, pi, arrays: tuple, base: BaseMotion):
     """Run ``_KERNELS[kernel]`` on time-first inputs ``(..., n)``; outputs ``(..., *out)``.
 

@@ -13,12 +13,19 @@ placement ``(Rp_i, tp_i)``, unit joint axis ``s`` (body frame) and joint variabl
 The root state is the base motion of O (zero for a fixed embedding). All vectors are inertial
 quantities expressed in O's axes at the current instant, so the same formulas serve a moving base.
 
-Internal layout ("components"): the kernels here and in :mod:`dynamics_jax.dynamics` take
-``q, qd, qdd`` as ``(*B, n)`` (the project's time-first layout; ``B`` may be empty for one
-sample) and work on components (:mod:`dynamics_jax.vec3`): every vector is three arrays of
-shape ``(*B)`` (or Python floats when known at trace time), and the tree is unrolled body by
-body, so each output component is one elementwise expression that XLA fuses into a single loop
-over the samples; :func:`dynamics_jax.vec3.assemble` writes the components back as ``(*B, k)``.
+Two evaluations of the same recursion, for two kinds of output (docs/dynamics.md, "Kernel
+layout"); ``tests/dynamics_jax/test_dynamics_speed_layout.py`` checks that they agree:
+
+* :func:`frames`, on components (:mod:`dynamics_jax.vec3`), ``q, qd, qdd (*B, n)`` time first:
+  every vector is three arrays ``(*B)`` (or Python floats when known at trace time) and the tree
+  is unrolled body by body, so an output of a few components (a wrench, joint forces) is one
+  fused elementwise loop over the samples that keeps everything in registers. Used by the base
+  wrench, joint forces, momentum, mass matrix and affine split.
+* :func:`body_states`, on arrays in the time-minor layout, ``q (n, *B)``, vectors
+  ``(k, 3, *B)``, rotations ``(k, 3, 3, *B)``, level by level (bodies of equal depth together):
+  the per-body states are written to memory once, which is what an output of hundreds of columns
+  (the regressors) needs; as one fused loop per column they would be recomputed for each, and
+  compile for minutes on the 13-joint tree. Also behind the public :func:`forward_kinematics`.
 """
 
 from __future__ import annotations
@@ -55,6 +62,23 @@ class BodyStates(NamedTuple):
     axis: jnp.ndarray
 
 
+def mv(R: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """``R @ v`` per body: ``(k, 3, 3, *B) × (k, 3, *B) → (k, 3, *B)``."""
+    return (R * v[:, None]).sum(2)
+
+
+def mm(A: jnp.ndarray, B: jnp.ndarray) -> jnp.ndarray:
+    """``A @ B`` per body: ``(k, 3, 3, *B) × (k, 3, 3, *B) → (k, 3, 3, *B)``."""
+    return (A[:, :, :, None] * B[:, None]).sum(2)
+
+
+def cross(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """``a × b`` over axis 1: ``(k, 3, *B)``."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], 1)
+
+
 class Frame(NamedTuple):
     """One body's state on components (:mod:`dynamics_jax.vec3`): as :class:`BodyStates`."""
 
@@ -72,14 +96,12 @@ def _row(x, i: int) -> tuple:
     return v3.components(x[i] if isinstance(x, jax.core.Tracer) else np.asarray(x)[i])
 
 
-def frames(mech: Mechanism, q, qd, qdd, root, store=None) -> list[Frame]:
+def frames(mech: Mechanism, q, qd, qdd, root) -> list[Frame]:
     """The recursion (module docstring), unrolled body by body: ``q, qd, qdd (*B, n)``;
     ``root = (omega0, v0, alpha0, a0)`` of frame O, each a :data:`~dynamics_jax.vec3.Vec`.
 
     Returns one :class:`Frame` per body, parent-first. A revolute joint costs one sine and one
     cosine per sample; a fixed or prismatic joint's rotation is its placement's (constants).
-    ``store``, if given, maps each body's frame before its children read it (e.g.
-    :func:`stored`, to compute it once into memory when many outputs need it).
     """
     qs, qds, qdds = (v3.components(x) if mech.n_dof else () for x in (q, qd, qdd))
     O = Frame(v3.EYE, v3.ZERO, *root, v3.ZERO)
@@ -113,20 +135,34 @@ def frames(mech: Mechanism, q, qd, qdd, root, store=None) -> list[Frame]:
             else:
                 v = v3.vadd(v, sv)
                 a = v3.vsum(a, sa, w_sv, w_sv)
-        f = Frame(R, v3.vadd(par.p, r), omega, v, alpha, a, s_o)
-        out.append(f if store is None else store(f))
+        out.append(Frame(R, v3.vadd(par.p, r), omega, v, alpha, a, s_o))
     return out
 
 
-def stored(frame: Frame, batch: tuple[int, ...]) -> Frame:
-    """The frame computed once into one ``(*B, 21)`` array and read back from it.
+def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Bodies grouped by depth: per level ``(body indices, index of each parent in the previous
+    level)``. A parent is always one level up, so each level only reads the one before it."""
+    depth: list[int] = []
+    for p in parents:
+        depth.append(0 if p < 0 else depth[p] + 1)
+    d = np.asarray(depth)
+    levels, prev = [], np.array([-1])
+    for k in range(int(d.max()) + 1 if len(d) else 0):
+        idx = np.flatnonzero(d == k)
+        pos = {int(b): j for j, b in enumerate(prev)}
+        levels.append((idx, np.array([pos[parents[i]] if parents[i] >= 0 else 0 for i in idx])))
+        prev = idx
+    return tuple(levels)
 
-    For outputs with hundreds of components (the regressor): without it, every output column's
-    fused loop would recompute the frame's whole chain of ancestors (vec3.assemble).
-    """
-    leaves, tree = jax.tree.flatten(frame)
-    block = jax.lax.optimization_barrier(v3.assemble(tuple(leaves), batch))
-    return jax.tree.unflatten(tree, [block[..., j] for j in range(len(leaves))])
+
+def _rodrigues(s: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
+    """Rotations ``(k, 3, 3, *B)`` of ``angle (k, *B)`` about unit axes ``s (k, 3, 1...)``."""
+    x, y, z = s[:, 0], s[:, 1], s[:, 2]
+    o = jnp.zeros_like(x)
+    K = jnp.stack([jnp.stack([o, -z, y], 1), jnp.stack([z, o, -x], 1), jnp.stack([-y, x, o], 1)], 1)
+    sn, cs = jnp.sin(angle)[:, None, None], jnp.cos(angle)[:, None, None]
+    eye = bcast(jnp.eye(3)[None], angle.ndim - 1)
+    return eye + sn * K + (1.0 - cs) * mm(K, K)
 
 
 def body_states(
@@ -136,17 +172,74 @@ def body_states(
     qdd: jnp.ndarray,
     root: tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray, jnp.ndarray],
 ) -> BodyStates:
-    """:func:`frames` as arrays: states ``(*B, nb, 3[, 3])`` for ``q, qd, qdd (*B, n)`` and a
-    root ``(omega0, v0, alpha0, a0)`` of ``(*B, 3)`` or ``(3,)`` arrays."""
-    batch = jnp.broadcast_shapes(q.shape[:-1], *(jnp.shape(x)[:-1] for x in root))
-    fs = frames(mech, q, qd, qdd, tuple(v3.components(x) for x in root))
+    """Recursion in the time-minor layout: ``q, qd, qdd (n, *B)``; ``root = (omega0, v0, alpha0,
+    a0)`` of frame O, each ``(3, *B)`` or ``(3,)``. Returns states ``(nb, 3[, 3], *B)``.
 
-    def arr(x):  # nested tuples of components -> array, component axes after the batch axes
-        if isinstance(x, tuple):
-            return jnp.stack([arr(c) for c in x], len(batch))
-        return jnp.broadcast_to(jnp.asarray(x, dtype=jnp.float64), batch)
+    The joint-local transforms of all bodies are computed at once; the recursion then runs level
+    by level (bodies of equal depth together), so the compiled program grows with the depth of
+    the tree, not with its number of bodies.
+    """
+    nb = mech.n_bodies
+    batch = q.shape[1:]
+    nB = len(batch)
+    rev = np.array([t == "revolute" for t in mech.joint_types], dtype=float)
+    pris = np.array([t == "prismatic" for t in mech.joint_types], dtype=float)
+    dof = np.zeros(nb, dtype=int)
+    dof[list(mech.dof_bodies)] = np.arange(mech.n_dof)
+    moving = bcast(jnp.asarray(rev + pris), nB)
 
-    return BodyStates(*(jnp.stack([arr(f[k]) for f in fs], len(batch)) for k in range(7)))
+    def per_body(x):
+        return x[dof] * moving if mech.n_dof else jnp.zeros((nb, *batch))
+
+    qb, qdb, qddb = per_body(q), per_body(qd), per_body(qdd)
+    rev_b, pris_b = bcast(jnp.asarray(rev), nB), bcast(jnp.asarray(pris), nB)
+    s = bcast(mech.axis, nB)
+    place_rot = bcast(mech.place_rot, nB)
+    R_loc = mm(place_rot, _rodrigues(s, qb * rev_b))
+    s_par = mv(place_rot, s)  # joint axis in the parent frame
+    t_loc = bcast(mech.place_pos, nB) + (pris_b * qb)[:, None] * s_par
+
+    def root_vec(x):
+        x = jnp.asarray(x, dtype=jnp.float64)
+        return bcast(x, nB - (x.ndim - 1))[None]
+
+    w0, v0, al0, a0 = (root_vec(x) for x in root)
+    prev = (bcast(jnp.eye(3)[None], nB), jnp.zeros((1, 3) + (1,) * nB), w0, v0, al0, a0)
+    out = []
+    for idx, par in tree_levels(mech.parents):
+        Rp, pp, wp, vp, alp, ap = (x[par] for x in prev)
+        R = mm(Rp, R_loc[idx])
+        r = mv(Rp, t_loc[idx])
+        s_o = mv(Rp, s_par[idx])
+        cr, cp = rev_b[idx][:, None], pris_b[idx][:, None]
+        sv = s_o * qdb[idx][:, None]
+        sa = s_o * qddb[idx][:, None]
+        w_r = cross(wp, r)
+        w_sv = cross(wp, sv)
+        state = (
+            R,
+            pp + r,
+            wp + cr * sv,
+            vp + w_r + cp * sv,
+            alp + cr * (sa + w_sv),
+            ap + cross(alp, r) + cross(wp, w_r) + cp * (sa + 2.0 * w_sv),
+            s_o,
+        )
+        out.append((idx, state))
+        prev = state[:6]
+    order = np.argsort(np.concatenate([idx for idx, _ in out]))
+    full = [(nb, 3, 3, *batch)] + [(nb, 3, *batch)] * 6
+    return BodyStates(
+        *(
+            jnp.broadcast_to(
+                jnp.concatenate([jnp.broadcast_to(st[k], (len(i), *full[k][1:])) for i, st in out])[
+                    order
+                ],
+                full[k],
+            )
+            for k in range(7)
+        )
+    )
 
 
 def forward_kinematics(mech: Mechanism, q: jnp.ndarray, qd=None, qdd=None) -> BodyStates:
@@ -169,8 +262,11 @@ def forward_kinematics(mech: Mechanism, q: jnp.ndarray, qd=None, qdd=None) -> Bo
 @jax.jit
 def _forward_kinematics(mech: Mechanism, q, qd, qdd) -> BodyStates:
     lead = jnp.broadcast_shapes(q.shape, qd.shape, qdd.shape)[:-1]
-    q, qd, qdd = (jnp.broadcast_to(x, (*lead, q.shape[-1])) for x in (q, qd, qdd))
-    return body_states(mech, q, qd, qdd, (np.zeros(3),) * 4)  # NumPy: folded constants
+    n = q.shape[-1]
+    flat = [jnp.broadcast_to(x, (*lead, n)).reshape((-1, n)).T for x in (q, qd, qdd)]
+    z = jnp.zeros(3)
+    st = body_states(mech, *flat, (z, z, z, z))
+    return BodyStates(*(jnp.moveaxis(x, -1, 0).reshape(lead + x.shape[:-1]) for x in st))
 
 
 def com_positions(mech: Mechanism, states: BodyStates) -> jnp.ndarray:

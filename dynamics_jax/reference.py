@@ -27,12 +27,7 @@ import jax
 import numpy as np
 
 from dynamics_jax import gait
-from dynamics_jax.dynamics import (
-    KERNEL_COMPILER_OPTIONS,
-    WRENCH_COMPONENTS,
-    BaseMotion,
-    base_wrench,
-)
+from dynamics_jax.dynamics import WRENCH_COMPONENTS, BaseMotion, base_wrench
 from dynamics_jax.errors import ModelError
 from dynamics_jax.mannequin import JOINT_NAMES, Mannequin, upper_body
 from dynamics_jax.mechanism import Mechanism
@@ -43,7 +38,7 @@ CHUNK = 256
 BASES = ("fixed", "moving")
 FORMAT = "torso-bench-reference"
 
-_wrench_jit = jax.jit(base_wrench, compiler_options=KERNEL_COMPILER_OPTIONS)
+_wrench_jit = jax.jit(base_wrench)
 
 
 def wrench_chunked(mech: Mechanism, q, qd, qdd, base: BaseMotion) -> np.ndarray:

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamics_jax.dynamics import _KERNELS, FIXED_BASE, KERNEL_COMPILER_OPTIONS, BaseMotion
+from dynamics_jax.dynamics import _KERNELS, FIXED_BASE, BaseMotion
 from dynamics_jax.mechanism import Mechanism
 
 #: Outputs a :class:`SingleSample` can compute, and the kernel each one runs.
@@ -80,11 +80,7 @@ class SingleSample:
             return kernel(mech, pi, q, qd, qdd, frozen_base)
 
         spec = jax.ShapeDtypeStruct((self.n_dof,), jnp.float64)
-        self._compiled = (
-            jax.jit(one_sample, compiler_options=KERNEL_COMPILER_OPTIONS)
-            .lower(spec, spec, spec)
-            .compile()
-        )
+        self._compiled = jax.jit(one_sample).lower(spec, spec, spec).compile()
 
     def __call__(self, q, qd, qdd) -> jax.Array:
         try:  # the fast path: the executable checks the three arrays itself

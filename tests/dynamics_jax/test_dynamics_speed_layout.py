@@ -1,14 +1,18 @@
-"""The speed layout of the kernels (docs/dynamics.md, "Performance") keeps the maths exact.
+"""The speed layout of the kernels (docs/dynamics.md, "Kernel layout") keeps the maths exact.
 
-* Blocked evaluation (batches longer than ``dynamics.BLOCK`` run block by block in ``lax.map``)
-  gives the same numbers as one straight program, for a batch that is not a multiple of the
-  block, with leading axes and with a moving base. Tolerance 1e-12 relative to the largest
-  entry: the per-sample arithmetic is the same, so only XLA's choice of fused loops can change
-  round-off (observed 0 to 1e-13).
+* The two evaluations of the kinematics (``kinematics.frames`` on components, fused; and
+  ``kinematics.body_states`` on arrays, level by level) give the same states.
+* Blocked evaluation of the regressors (batches longer than ``dynamics.BLOCK`` run block by
+  block in ``lax.map``) gives the same numbers as one straight program, for a batch that is not
+  a multiple of the block, with leading axes and with a moving base; the fused kernels run
+  straight at any size and must equal the same program called directly. Tolerance 1e-12
+  relative to the largest entry: the per-sample arithmetic is the same, so only XLA's choice of
+  fused loops can change round-off (observed 0 to 1e-13).
 * Derivatives through the blocked path (a custom JVP that differentiates the straight program)
   equal those of the straight program, in reverse and forward mode, and central differences.
-* The closed-form regressor equals the Jacobian of the base wrench with respect to the inertial
-  parameters taken by JAX's forward mode (an independent derivation), and ``Y·π`` equals W.
+* The closed-form regressor (on ``body_states``) equals the Jacobian of the base wrench (on
+  ``frames``) with respect to the inertial parameters taken by JAX's forward mode (an
+  independent derivation through the other kinematics), and ``Y·π`` equals W.
 
 ``BLOCK`` is lowered to 64 so the blocked path runs on small batches (shapes used nowhere else,
 so no compiled program with the default block is reused).
@@ -21,7 +25,7 @@ import pytest
 from support.trees import random_tree
 
 import dynamics_jax as dj
-from dynamics_jax import dynamics, mechanisms
+from dynamics_jax import dynamics, kinematics, mechanisms
 from dynamics_jax.dynamics import wrench_from_parameters
 
 T = 150  # > 2 blocks of 64, not a multiple of 64
@@ -54,6 +58,23 @@ def _whole(kernel, mech, arrays, base=None, pi=None):
     base = dynamics.FIXED_BASE if base is None else base
     pi = mech.inertial_vector() if pi is None else pi
     return dynamics._whole(kernel, mech, pi, tuple(jnp.asarray(x) for x in arrays), base)
+
+
+def test_the_two_kinematics_agree(mech):
+    q, qd, qdd = (jnp.asarray(x) for x in _inputs(mech, (T,), seed=8))
+    rng = np.random.default_rng(9)
+    root = tuple(jnp.asarray(rng.normal(0, 0.5, (T, 3))) for _ in range(4))
+    fs = kinematics.frames(mech, q, qd, qdd, tuple(tuple(x[:, k] for k in range(3)) for x in root))
+    st = kinematics.body_states(mech, q.T, qd.T, qdd.T, tuple(x.T for x in root))
+
+    def array(x):  # nested tuples of components (arrays or floats) -> (T, 3[, 3])
+        if isinstance(x, tuple):
+            return jnp.stack([array(c) for c in x], 1)
+        return jnp.broadcast_to(jnp.asarray(x, dtype=jnp.float64), (T,))
+
+    for k in range(len(kinematics.BodyStates._fields)):
+        for i, f in enumerate(fs):
+            _close(array(f[k]), jnp.moveaxis(st[k][i], -1, 0))
 
 
 @pytest.mark.parametrize("kernel", ["wrench", "joint", "regressor_joint"])
