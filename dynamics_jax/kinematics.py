@@ -13,11 +13,19 @@ placement ``(Rp_i, tp_i)``, unit joint axis ``s`` (body frame) and joint variabl
 The root state is the base motion of O (zero for a fixed embedding). All vectors are inertial
 quantities expressed in O's axes at the current instant, so the same formulas serve a moving base.
 
-Internal layout ("time minor"): the kernels here and in :mod:`dynamics_jax.dynamics` take
-component axes first and any batch (time) axes **last** — ``q (n, *B)``, vectors ``(k, 3, *B)``,
-rotations ``(k, 3, 3, *B)`` — so that every 3-vector operation is an elementwise loop over
-contiguous time samples, which XLA fuses and vectorises. ``B`` may be empty (one sample).
-The public :func:`forward_kinematics` uses the project's time-first layout.
+Two evaluations of the same recursion, for two kinds of output (docs/dynamics.md, "Kernel
+layout"); ``tests/dynamics_jax/test_dynamics_speed_layout.py`` checks that they agree:
+
+* :func:`frames`, on components (:mod:`dynamics_jax.vec3`), ``q, qd, qdd (*B, n)`` time first:
+  every vector is three arrays ``(*B)`` (or Python floats when known at trace time) and the tree
+  is unrolled body by body, so an output of a few components (a wrench, joint forces) is one
+  fused elementwise loop over the samples that keeps everything in registers. Used by the base
+  wrench, joint forces, momentum, mass matrix and affine split.
+* :func:`body_states`, on arrays in the time-minor layout, ``q (n, *B)``, vectors
+  ``(k, 3, *B)``, rotations ``(k, 3, 3, *B)``, level by level (bodies of equal depth together):
+  the per-body states are written to memory once, which is what an output of hundreds of columns
+  (the regressors) needs; as one fused loop per column they would be recomputed for each, and
+  compile for minutes on the 13-joint tree. Also behind the public :func:`forward_kinematics`.
 """
 
 from __future__ import annotations
@@ -28,12 +36,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamics_jax import vec3 as v3
 from dynamics_jax.mechanism import Mechanism
 
 
 def bcast(x: jnp.ndarray, n_batch: int) -> jnp.ndarray:
     """Append ``n_batch`` unit axes so a per-body constant broadcasts against ``(..., *B)``."""
     return x.reshape(x.shape + (1,) * n_batch)
+
+
+class BodyStates(NamedTuple):
+    """Kinematic state of every body origin (body frame = joint frame), shapes ``(..., nb, ...)``.
+
+    ``R`` rotation body→O ``(nb, 3, 3)``; ``p`` origin position; ``omega`` angular velocity;
+    ``v`` origin velocity; ``alpha`` angular acceleration; ``a`` origin acceleration
+    (all ``(nb, 3)``, in O's axes). ``axis`` is each joint axis in O ``(nb, 3)``.
+    """
+
+    R: jnp.ndarray
+    p: jnp.ndarray
+    omega: jnp.ndarray
+    v: jnp.ndarray
+    alpha: jnp.ndarray
+    a: jnp.ndarray
+    axis: jnp.ndarray
 
 
 def mv(R: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
@@ -53,22 +79,64 @@ def cross(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], 1)
 
 
-class BodyStates(NamedTuple):
-    """Kinematic state of every body origin (body frame = joint frame), shapes ``(..., nb, ...)``.
+class Frame(NamedTuple):
+    """One body's state on components (:mod:`dynamics_jax.vec3`): as :class:`BodyStates`."""
 
-    ``R`` rotation body→O ``(nb, 3, 3)``; ``p`` origin position; ``omega`` angular velocity;
-    ``v`` origin velocity; ``alpha`` angular acceleration; ``a`` origin acceleration
-    (all ``(nb, 3)``,
-    in O's axes). ``axis`` is each joint axis in O ``(nb, 3)``.
+    R: v3.Mat
+    p: v3.Vec
+    omega: v3.Vec
+    v: v3.Vec
+    alpha: v3.Vec
+    a: v3.Vec
+    axis: v3.Vec
+
+
+def _row(x, i: int) -> tuple:
+    """Components of row ``i`` of a per-body leaf (floats when the mechanism is a constant)."""
+    return v3.components(x[i] if isinstance(x, jax.core.Tracer) else np.asarray(x)[i])
+
+
+def frames(mech: Mechanism, q, qd, qdd, root) -> list[Frame]:
+    """The recursion (module docstring), unrolled body by body: ``q, qd, qdd (*B, n)``;
+    ``root = (omega0, v0, alpha0, a0)`` of frame O, each a :data:`~dynamics_jax.vec3.Vec`.
+
+    Returns one :class:`Frame` per body, parent-first. A revolute joint costs one sine and one
+    cosine per sample; a fixed or prismatic joint's rotation is its placement's (constants).
     """
-
-    R: jnp.ndarray
-    p: jnp.ndarray
-    omega: jnp.ndarray
-    v: jnp.ndarray
-    alpha: jnp.ndarray
-    a: jnp.ndarray
-    axis: jnp.ndarray
+    qs, qds, qdds = (v3.components(x) if mech.n_dof else () for x in (q, qd, qdd))
+    O = Frame(v3.EYE, v3.ZERO, *root, v3.ZERO)
+    jnt = {b: j for j, b in enumerate(mech.dof_bodies)}
+    out: list[Frame] = []
+    for i, (parent, kind) in enumerate(zip(mech.parents, mech.joint_types, strict=True)):
+        par = O if parent < 0 else out[parent]
+        place = tuple(_row(mech.place_rot[i], k) for k in range(3))
+        s = _row(mech.axis, i)
+        s_par = v3.matvec(place, s)  # joint axis in the parent frame
+        t_loc = _row(mech.place_pos, i)
+        R_loc = place
+        if kind == "revolute":
+            x = qs[jnt[i]]
+            R_loc = v3.matmul(place, v3.axis_rotation(s, jnp.cos(x), jnp.sin(x)))
+        elif kind == "prismatic":
+            t_loc = v3.vadd(t_loc, v3.scale(qs[jnt[i]], s_par))
+        R = v3.matmul(par.R, R_loc)
+        r = v3.matvec(par.R, t_loc)
+        s_o = v3.matvec(par.R, s_par)
+        w_r = v3.cross(par.omega, r)
+        omega, v, alpha = par.omega, v3.vadd(par.v, w_r), par.alpha
+        a = v3.vsum(par.a, v3.cross(par.alpha, r), v3.cross(par.omega, w_r))
+        if kind != "fixed":
+            sv = v3.scale(qds[jnt[i]], s_o)
+            sa = v3.scale(qdds[jnt[i]], s_o)
+            w_sv = v3.cross(par.omega, sv)
+            if kind == "revolute":
+                omega = v3.vadd(omega, sv)
+                alpha = v3.vsum(alpha, sa, w_sv)
+            else:
+                v = v3.vadd(v, sv)
+                a = v3.vsum(a, sa, w_sv, w_sv)
+        out.append(Frame(R, v3.vadd(par.p, r), omega, v, alpha, a, s_o))
+    return out
 
 
 def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
