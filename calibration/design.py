@@ -27,8 +27,10 @@ is the double integral of the reference forces whatever the masses; then
 heights, while the masses and ``Iy`` set the joint amplitudes (``q2 ≈ c_hx/m3``, …). C1 picks
 ``a``, C2 the masses.
 
-Gradients: :func:`dynamics_jax.gse.periodic_states` with ``differentiable=True`` (implicit
-function theorem, truncated Neumann series). Batched sweeps: :func:`sweep` vmaps the whole
+Gradients: :func:`dynamics_jax.gse.periodic_states` with ``differentiable=True``: the
+derivative of the converged fixed point by the implicit function theorem (a custom JVP; six
+terms of its Neumann series on a cheap per-sample linearisation), reverse mode. Each Adam step
+warm-starts the periodic solve from the previous step's motion. Batched sweeps: :func:`sweep` vmaps the whole
 optimisation over cases and shards the batch over ``jax.devices()``.
 """
 

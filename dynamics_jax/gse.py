@@ -56,6 +56,7 @@ from dynamics_jax.dynamics import (
     FIXED_BASE,
     WRENCH_COMPONENTS,
     _wrench_single,
+    affine_split,
     base_wrench,
     joint_forces,
 )
@@ -257,7 +258,9 @@ class _Balance:
     def _parts(self, mech, q, qd, qdd, Us=None):
         """GSE accelerations ``g (N, n)`` and the wrench at ``q̈`` ``W (N, 6)``: one affine split
         per sample serves both (``W = A·q̈ + b``)."""
-        A, b = jax.vmap(lambda a, v: _split_single(mech, a, v))(q, qd)
+        # the batched kernel (time-minor inside) is ~2x cheaper than a vmap of the
+        # single-sample split, with bit-identical results
+        A, b = affine_split(mech, q, qd)
         ix = jnp.asarray(self.idx)
         Us = self.Us if Us is None else Us
         g = jnp.linalg.solve(A[:, ix], (Us - b[:, ix])[..., None])[..., 0]
@@ -309,6 +312,50 @@ class _Balance:
             gw = jnp.zeros(0)
         return rho, gw, gc
 
+    def linear_residual(self, mech, q):
+        """The residual's derivative at ``q`` as a cheap linear map ``δq ↦ (δρ, δgw, δgc)``.
+
+        Sample ``t`` of ``g`` and ``W`` depends only on ``(q_t, q̇_t, q̈_t)``, so the derivative
+        is block-diagonal in time apart from the FFT derivatives: with the per-sample Jacobians
+        ``G_q, G_v = ∂g/∂(q, q̇)`` and ``W_q, W_v = ∂W/∂(q, q̇)``, ``∂W/∂q̈ = A`` (taken once, by
+        ``2n`` forward-mode tangents that are constant over the samples),
+        ``δρ = D²δq − G_q δq − G_v Dδq`` and ``δW = W_q δq + W_v Dδq + A D²δq``. Exactly the
+        linearisation of :meth:`residual` (to round-off), but each application is a few FFTs
+        and ``n×n`` products instead of a tangent through the rigid-body kernel.
+        """
+        n = self.n
+        qd, qdd = spectral_derivatives(q, self.h)
+
+        def parts(a, v):
+            return self._parts(mech, a, v, qdd)
+
+        def column(d):
+            dq = jnp.broadcast_to(d[:n], q.shape)
+            dv = jnp.broadcast_to(d[n:], q.shape)
+            return jax.jvp(parts, (q, qd), (dq, dv))[1]
+
+        Jg, JW = jax.vmap(column)(jnp.eye(2 * n))  # (2n, N, n), (2n, N, 6)
+        A = affine_split(mech, q, qd)[0]
+
+        def apply(t):
+            td, tdd = spectral_derivatives(t, self.h)
+            dg = jnp.einsum("jti,tj->ti", Jg[:n], t) + jnp.einsum("jti,tj->ti", Jg[n:], td)
+            rho = tdd - dg
+            gc = EPS * t.mean(0) / self.q_scale
+            if self.others:
+                o = jnp.asarray(self.others)
+                dW = (
+                    jnp.einsum("jti,tj->ti", JW[:n], t)
+                    + jnp.einsum("jti,tj->ti", JW[n:], td)
+                    + jnp.einsum("tij,tj->ti", A, tdd)
+                )
+                gw = dW.mean(0)[o] / self.W_scale[o]
+            else:
+                gw = jnp.zeros(0)
+            return rho, gw, gc
+
+        return apply
+
     def update(self, rho, gw, gc, pre):
         """``δq`` from the frozen-coefficient linearisation ``(D² − Ā − B̄ D) δq = −ρ``."""
         Abar, Bbar, Gw = pre
@@ -342,7 +389,8 @@ class _Balance:
 
 @partial(jax.jit, static_argnames=("idx", "use_wrench", "max_iter"))
 def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, tol):
-    """Iterate the frozen-coefficient harmonic balance to convergence (``while_loop``)."""
+    """Iterate the frozen-coefficient harmonic balance to convergence (``while_loop``); returns
+    ``(q, iterations, last step, preconditioner)``."""
     B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
 
     def body(state):
@@ -354,10 +402,84 @@ def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_it
         _, it, step, _ = state
         return (it < max_iter) & (step > tol)
 
-    q, it, step, _ = jax.lax.while_loop(
-        cond, body, (q0, 0, jnp.asarray(jnp.inf), B.preconditioner(mech, q0))
+    return jax.lax.while_loop(cond, body, (q0, 0, jnp.asarray(jnp.inf), B.preconditioner(mech, q0)))
+
+
+#: The differentiable path's first stage stops at this step (scaled), then re-takes the
+#: preconditioner at its result and converges to ``tol`` with it (:func:`_polished`).
+POLISH_FROM = 1e-6
+
+
+def _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
+    """The differentiable path's primal, in two stages: converge to :data:`POLISH_FROM` with the
+    preconditioner taken at the warm start, then to ``tol`` with it re-taken there. The mean
+    (k = 0) gauge rows are a weighted least-squares compromise whose weights come from the
+    preconditioner, so the fixed point moves slightly (~1e-4 in a free offset from a cold
+    start) with the point the preconditioner was taken at; anchoring it at (within 1e-6 of)
+    the solution makes the result independent of the warm start. Returns ``(q, iterations of
+    both stages, last step, preconditioner)``."""
+    idx, use_wrench, max_iter, tol, _ = cfg
+    q, it1, _, _ = _periodic_core(
+        mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, max(tol, POLISH_FROM)
     )
-    return q, it, step
+    B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
+    pre = B.preconditioner(mech, q)
+
+    def body(state):
+        x, it, _ = state
+        dq = B.update(*B.residual(mech, x), pre)
+        return x + dq, it + 1, jnp.max(jnp.abs(dq) / B.q_scale)
+
+    q, it2, step = jax.lax.while_loop(
+        lambda s: (s[1] < max_iter) & (s[2] > tol), body, (q, 0, jnp.asarray(jnp.inf))
+    )
+    return q, it1 + it2, step, pre
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
+    """The periodic solve as a function of its data (:func:`_polished`), with the derivative
+    of the fixed point (:func:`_implicit_solve_jvp`) instead of that of the iterations. ``cfg``
+    is ``(idx, use_wrench, max_iter, tol, terms)``; returns ``(q, iterations, step)``."""
+    q, it, step, _ = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0)
+    return q, it.astype(jnp.float64), step
+
+
+@_implicit_solve.defjvp
+def _implicit_solve_jvp(cfg, primals, tangents):
+    """Implicit function theorem on the preconditioned fixed point ``x = x + F(x, p)``.
+
+    ``F(x, p) = P⁻¹(−ρ(x, p))`` is one frozen-coefficient update (:meth:`_Balance.update`, the
+    preconditioner ``P`` the one the primal ended with). At the solution ``F(x*, p) = 0``, hence
+    ``∂F/∂x · ẋ = −∂F/∂p · ṗ``, solved by the same contraction as the primal iteration:
+    ``ẋ ← ẋ + ∂F/∂x · ẋ + ∂F/∂p · ṗ`` from ``ẋ = 0``, ``terms`` times (the truncated Neumann
+    series ``Σ_k G^k ∂F/∂p·ṗ``, ``G = I + ∂F/∂x``, relative error ≈ rate^terms, rate ≈ 0.1 for
+    the RPPP). It costs one linearisation of the update and ``terms`` applications of it; no
+    primal iteration is stored or replayed. The loop has a fixed trip count, so it is linear
+    and transposable: reverse mode (``grad``) works too; forward mode (``jacfwd``) is cheaper
+    for a handful of parameters (the design optimisation).
+    """
+    idx, use_wrench, _, _, terms = cfg
+    mech, Us, h, W_ref_mean, W_scale, q0 = primals
+    dmech, dUs, dh, dWm, dWs, _ = tangents
+    q, it, step, pre = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0)
+
+    def update_at(x, mech, Us, h, W_ref_mean, W_scale):
+        B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
+        return B.update(*B.residual(mech, x), pre)
+
+    _, f_p = jax.jvp(
+        lambda *p: update_at(q, *p), (mech, Us, h, W_ref_mean, W_scale), (dmech, dUs, dh, dWm, dWs)
+    )
+    B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
+    lin = B.linear_residual(mech, q)
+
+    def f_x(t):
+        return B.update(*lin(t), pre)
+
+    dq = jax.lax.fori_loop(0, terms, lambda _, t: t + f_x(t) + f_p, jnp.zeros_like(f_p))
+    it = it.astype(jnp.float64)
+    return (q, it, step), (dq, jnp.zeros_like(it), jnp.zeros_like(step))
 
 
 def periodic_states(
@@ -384,10 +506,12 @@ def periodic_states(
     in least squares with the gauge rows, so a reference whose mean cannot be produced leaves a
     mean residual instead of failing. ``q0 (N, n)``: warm start (a previous solution).
 
-    ``differentiable=True``: the solve runs gradient-stopped, then ``unroll`` iterations are
-    taken from the fixed point with the preconditioner frozen; their derivative is the truncated
-    Neumann series of the implicit-function derivative ``dq/dp = −J⁻¹ ∂ρ/∂p`` (error ∝ rate^unroll,
-    the contraction rate of the iteration, ~1e-2 for the RPPP).
+    ``differentiable=True``: derivatives (forward or reverse mode) with respect to the mechanism,
+    ``Us``, ``h`` and the gauge data are those of the fixed point, by the implicit function
+    theorem (:func:`_implicit_solve_jvp`): ``unroll`` terms of the Neumann series of
+    ``dq/dp = −J⁻¹ ∂ρ/∂p`` on the converged ``q`` (error ∝ rate^unroll, the contraction rate of
+    the iteration, ~0.1 for the RPPP); the primal iterations are not differentiated. The warm
+    start ``q0`` gets no derivative (the solution does not depend on it).
     """
     if W_ref_mean is None:
         W_ref_mean = jnp.zeros(6)
@@ -397,22 +521,23 @@ def periodic_states(
     sg = jax.lax.stop_gradient
     if q0 is None:
         q0 = _Balance(sg(mech), sg(Us), h, idx, W_ref_mean, W_scale, use_wrench).initial()
-    q, it, step = _periodic_core(
-        sg(mech),
-        sg(q0),
-        sg(Us),
-        sg(h),
-        sg(W_ref_mean),
-        sg(W_scale),
-        idx=idx,
-        use_wrench=use_wrench,
-        max_iter=max_iter,
-        tol=tol,
-    )
-    B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
     if differentiable:
-        pre = jax.tree_util.tree_map(sg, B.preconditioner(sg(mech), q))
-        q = jax.lax.fori_loop(0, unroll, lambda _, x: x + B.update(*B.residual(mech, x), pre), q)
+        cfg = (tuple(idx), use_wrench, max_iter, float(tol), int(unroll))
+        q, it, step = _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, sg(q0))
+        it = it.astype(jnp.int32)
+    else:
+        q, it, step, _ = _periodic_core(
+            sg(mech),
+            sg(q0),
+            sg(Us),
+            sg(h),
+            sg(W_ref_mean),
+            sg(W_scale),
+            idx=idx,
+            use_wrench=use_wrench,
+            max_iter=max_iter,
+            tol=tol,
+        )
     qd, qdd = spectral_derivatives(q, h)
     info = dict(iterations=it, step=step)
     return q, qd, qdd, info
