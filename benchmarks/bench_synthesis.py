@@ -9,7 +9,9 @@ figures and writes ``benchmarks/results/synthesis.json``:
   Table 5 beside the paper's, with the criteria, constraint check and peak actuator figures;
 * RPPP vs the other 4-dof topologies RRRP, RRPP (``--topologies``: only this part), standard
   mannequin, T = 1.2 s: criteria, nrmse per component, limits, peak actuator force and power;
-* the batched sweep (``calibration.design.sweep``) over the three mannequins on ``jax.devices()``.
+* the batched sweep (``calibration.design.sweep``) over the three mannequins on ``jax.devices()``;
+* ``--optimize-once``: one optimisation twice in a process (compiling, then after compilation);
+  ``--step-pieces``: one Adam step timed by piece (value, periodic solve, gradient).
 """
 
 from __future__ import annotations
@@ -146,6 +148,72 @@ def bench_optimize_once(steps: int, mannequin: str = "standard") -> dict:
     return {"mannequin": mannequin, "runs": runs, "target_s": 5.0, "met": runs[1]["wall_s"] <= 5}
 
 
+def bench_step_pieces(mannequin: str = "standard", samples: int = 200, repeats: int = 20) -> dict:
+    """Where one Adam step of ``optimize`` goes (issue #15): the compiled step (value and
+    gradient), the objective's value alone, and the periodic solve alone (its iterations), each
+    the median of ``repeats`` calls after a warm-up, warm-started as in the optimiser (from the
+    motion and preconditioner of a design 0.02 away in every unconstrained coordinate)."""
+    import jax.numpy as jnp
+
+    ref = build_reference(mannequin, 1.2, rate=1000.0)
+    W = jnp.asarray(design.resample_periodic(ref.wrench, samples))
+    h = 1.2 / samples
+    sp = design.space("RPPP")
+    M = float(W[:, 1].mean() / 9.81)
+    z = jnp.asarray(sp.unconstrained(sp.initial(M), M))
+    obj, opt, step = design._compiled(sp, design.Weights(), 0.05)
+    value = jax.jit(obj)
+    aux = value(z, W, h, jnp.zeros((samples, 4)))[1]
+    q_warm, pre_warm = aux["q"], aux["pre"]
+    z1 = z + 0.02
+    Us = W[:, jnp.asarray(design.IDX)]
+
+    @jax.jit
+    def solve(z, q0, pre0):
+        mech = sp.build(sp.physical(z, M))
+        q, _, _, info = gse.periodic_states(
+            mech,
+            Us,
+            h,
+            design.IDX,
+            q0=q0,
+            W_ref_mean=W.mean(0),
+            W_scale=gse.reference_scale(W),
+            differentiable=True,
+            preconditioner=pre0,
+        )
+        return q, info["iterations"]
+
+    def med(f):
+        jax.block_until_ready(f())
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f())
+            ts.append(time.perf_counter() - t0)
+        return float(np.median(ts)) * 1e3
+
+    state = opt.init(z1)
+    cold = gse.no_preconditioner(4, 2)
+    out = {
+        "samples": samples,
+        "load_average": os.getloadavg(),
+        "step_ms": med(lambda: step(z1, state, W, h, q_warm, pre_warm)),
+        "value_ms": med(lambda: value(z1, W, h, q_warm, pre_warm)),
+        "periodic_solve_ms": med(lambda: solve(z1, q_warm, pre_warm)),
+        "iterations_warm": int(solve(z1, q_warm, pre_warm)[1]),
+        "iterations_cold": int(solve(z1, jnp.zeros((samples, 4)), cold)[1]),
+    }
+    out["gradient_ms"] = out["step_ms"] - out["value_ms"]
+    print(
+        f"one Adam step ({mannequin}, {samples} samples): {out['step_ms']:.1f} ms = value "
+        f"{out['value_ms']:.1f} ms (periodic solve {out['periodic_solve_ms']:.1f} ms, "
+        f"{out['iterations_warm']} iterations warm, {out['iterations_cold']} cold) + gradient "
+        f"{out['gradient_ms']:.1f} ms; load {out['load_average'][0]:.1f}"
+    )
+    return out
+
+
 def bench_sweep(steps: int) -> dict:
     refs = [build_reference(m, 1.2, rate=200.0).wrench for m in ("small", "standard", "fat")]
     t0 = time.perf_counter()
@@ -172,18 +240,23 @@ def main() -> None:
         help="only one optimisation, twice (compile, then after compilation)",
     )
     ap.add_argument(
+        "--step-pieces", action="store_true", help="only the time of one Adam step, by piece"
+    )
+    ap.add_argument(
         "--topologies", action="store_true", help="only RPPP vs RRRP vs RRPP (standard, 1.2 s)"
     )
     args = ap.parse_args()
     out = Path(__file__).resolve().parent / "results" / "synthesis.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    partial = args.quick or args.topologies or args.optimize_once
+    partial = args.quick or args.topologies or args.optimize_once or args.step_pieces
     res = json.loads(out.read_text()) if (partial and out.is_file()) else {}  # keep the rest
     res["device"] = str(jax.devices()[0])
     if args.optimize_once:
         res["optimize_once"] = dict(
             bench_optimize_once(args.steps), commit=commit(), cpus=os.cpu_count()
         )
+    elif args.step_pieces:
+        res["step_pieces"] = dict(bench_step_pieces(), commit=commit(), cpus=os.cpu_count())
     elif args.topologies:
         res["topologies"] = bench_topologies(args.steps)
     else:

@@ -30,7 +30,8 @@ heights, while the masses and ``Iy`` set the joint amplitudes (``q2 ≈ c_hx/m3`
 Gradients: :func:`dynamics_jax.gse.periodic_states` with ``differentiable=True``: the
 derivative of the converged fixed point by the implicit function theorem (a custom JVP; six
 terms of its Neumann series on a cheap per-sample linearisation), reverse mode. Each Adam step
-warm-starts the periodic solve from the previous step's motion. Batched sweeps: :func:`sweep` vmaps the whole
+warm-starts the periodic solve from the previous step's motion and
+preconditioner. Batched sweeps: :func:`sweep` vmaps the whole
 optimisation over cases and shards the batch over ``jax.devices()``.
 """
 
@@ -199,15 +200,18 @@ def criteria(mech, q, W, W_ref, limits, box_fraction):
 
 
 def make_objective(sp: DesignSpace, weights: Weights = Weights()):
-    """``f(z, W_ref (N, 6), h, q_warm (N, 4)) -> (J, aux)``, pure JAX (jit/grad/vmap)."""
+    """``f(z, W_ref (N, 6), h, q_warm (N, 4), pre_warm=None) -> (J, aux)``, pure JAX
+    (jit/grad/vmap). ``q_warm``, ``pre_warm``: the periodic solve's warm start, the previous
+    step's ``aux["q"]`` and ``aux["pre"]`` (``pre_warm``: :func:`gse.no_preconditioner` or
+    None for "take it at ``q_warm``")."""
     tpl = sp.template()
 
-    def objective(z, W_ref, h, q_warm):
+    def objective(z, W_ref, h, q_warm, pre_warm=None):
         M = W_ref[:, 1].mean() / GRAVITY
         p = sp.physical(z, M)
         mech = sp.build(p, tpl)
         Us = W_ref[:, jnp.asarray(IDX)]
-        q, qd, qdd, _ = gse.periodic_states(
+        q, qd, qdd, info = gse.periodic_states(
             mech,
             Us,
             h,
@@ -216,11 +220,13 @@ def make_objective(sp: DesignSpace, weights: Weights = Weights()):
             W_ref_mean=W_ref.mean(0),
             W_scale=gse.reference_scale(W_ref),
             differentiable=True,
+            preconditioner=pre_warm,
         )
         W = base_wrench(mech, q, qd, qdd)
         c1, c2, pen = criteria(mech, q, W, W_ref, sp.limits, weights.box_fraction)
         J = weights.c1 * c1 + weights.c2 * c2 + weights.limit * pen
-        return J, dict(q=jax.lax.stop_gradient(q), c1=c1, c2=c2, penalty=pen, p=p)
+        warm = jax.lax.stop_gradient((q, info["preconditioner"]))
+        return J, dict(q=warm[0], pre=warm[1], c1=c1, c2=c2, penalty=pen, p=p)
 
     return objective
 
@@ -232,6 +238,12 @@ def make_objective(sp: DesignSpace, weights: Weights = Weights()):
 _STEP_CACHE: dict = {}
 
 
+def _no_preconditioner():
+    """The periodic solve's "no preconditioner yet" for the 4-dof designs (inputs Fx, Fy, Fz,
+    My: two non-input components, Mx and Mz)."""
+    return gse.no_preconditioner(4, 6 - len(IDX))
+
+
 def _compiled(sp: DesignSpace, weights: Weights, lr: float):
     key = (sp, weights, lr)
     if key not in _STEP_CACHE:
@@ -240,8 +252,8 @@ def _compiled(sp: DesignSpace, weights: Weights, lr: float):
         vg = jax.value_and_grad(obj, has_aux=True)
 
         @jax.jit
-        def step(z, state, W_ref, h, q_warm):
-            (J, aux), g = vg(z, W_ref, h, q_warm)
+        def step(z, state, W_ref, h, q_warm, pre_warm):
+            (J, aux), g = vg(z, W_ref, h, q_warm, pre_warm)
             upd, state = opt.update(g, state, z)
             return optax.apply_updates(z, upd), state, J, dict(aux, grad=g)
 
@@ -256,7 +268,7 @@ def value_and_grad(sp: DesignSpace, z, W_ref, h, weights: Weights = Weights(), l
     W_ref = jnp.asarray(W_ref)
     z = jnp.asarray(z)
     q0 = jnp.zeros((W_ref.shape[0], 4))
-    _, _, J, aux = step(z, opt.init(z), W_ref, h, q0)
+    _, _, J, aux = step(z, opt.init(z), W_ref, h, q0, _no_preconditioner())
     return float(J), np.asarray(aux["grad"]), aux
 
 
@@ -318,15 +330,16 @@ def optimize(
     z = jnp.asarray(sp.unconstrained(sp.initial(M), M) if z0 is None else z0)
     state = opt.init(z)
     q_warm = jnp.zeros((samples, 4))
+    pre_warm = _no_preconditioner()
     hist = []
     best = (np.inf, z)
     t0 = time.perf_counter()
     for k in range(steps):
-        z_new, state, J, aux = step(z, state, W, h, q_warm)
+        z_new, state, J, aux = step(z, state, W, h, q_warm, pre_warm)
         J = float(J)
         if np.isfinite(J) and J < best[0]:
             best = (J, z)
-        q_warm = aux["q"]
+        q_warm, pre_warm = aux["q"], aux["pre"]
         hist.append(
             dict(
                 step=k, J=J, c1=float(aux["c1"]), c2=float(aux["c2"]), penalty=float(aux["penalty"])
@@ -438,15 +451,15 @@ def sweep(
 
     def run_one(z, W, h):
         def body(carry, _):
-            z, state, qw, best = carry
-            (J, aux), g = vg(z, W, h, qw)
+            z, state, qw, pw, best = carry
+            (J, aux), g = vg(z, W, h, qw, pw)
             upd, state = opt.update(g, state, z)
             better = jnp.isfinite(J) & (J < best[0])
             best = (jnp.where(better, J, best[0]), jnp.where(better, z, best[1]))
-            return (optax.apply_updates(z, upd), state, aux["q"], best), J
+            return (optax.apply_updates(z, upd), state, aux["q"], aux["pre"], best), J
 
-        init = (z, opt.init(z), jnp.zeros((W.shape[0], 4)), (jnp.inf, z))
-        (_, _, _, (Jb, zb)), Js = jax.lax.scan(body, init, None, length=steps)
+        init = (z, opt.init(z), jnp.zeros((W.shape[0], 4)), _no_preconditioner(), (jnp.inf, z))
+        (_, _, _, _, (Jb, zb)), Js = jax.lax.scan(body, init, None, length=steps)
         M = W[:, 1].mean() / GRAVITY
         return sp.physical(zb, M), Jb, Js
 

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamics_jax.dynamics import (
+    BLOCK,
     FIXED_BASE,
     WRENCH_COMPONENTS,
     _wrench_single,
@@ -110,6 +111,17 @@ def _split_single(mech: Mechanism, q, qd, base=FIXED_BASE):
     b, lin = jax.linearize(lambda a: _wrench_single(mech, pi, q, qd, a, base), z)
     A = jax.vmap(lin, in_axes=1, out_axes=1)(jnp.eye(q.shape[0], dtype=q.dtype))
     return A, b
+
+
+def _split_samples(mech: Mechanism, q, qd):
+    """``(A (N, 6, n), b (N, 6))`` for ``q, q̇ (N, n)``. Up to one kernel block
+    (:data:`dynamics.BLOCK` samples) the batched kernel (time-minor inside): 2–3× cheaper than a
+    ``vmap`` of the single-sample split, bit-identical. Beyond, the ``vmap`` as before: the
+    blocked kernel pads to whole blocks (1200 → 2048 samples at 1 kHz) and showed no gain in
+    the 1 kHz solve's run or compile time (the session's start-up) within this machine's noise."""
+    if q.shape[0] <= BLOCK:
+        return affine_split(mech, q, qd)
+    return jax.vmap(lambda a, v: _split_single(mech, a, v))(q, qd)
 
 
 def gse_acceleration(mech: Mechanism, q, qd, u, idx: tuple[int, ...]):
@@ -258,9 +270,7 @@ class _Balance:
     def _parts(self, mech, q, qd, qdd, Us=None):
         """GSE accelerations ``g (N, n)`` and the wrench at ``q̈`` ``W (N, 6)``: one affine split
         per sample serves both (``W = A·q̈ + b``)."""
-        # the batched kernel (time-minor inside) is ~2x cheaper than a vmap of the
-        # single-sample split, with bit-identical results
-        A, b = affine_split(mech, q, qd)
+        A, b = _split_samples(mech, q, qd)
         ix = jnp.asarray(self.idx)
         Us = self.Us if Us is None else Us
         g = jnp.linalg.solve(A[:, ix], (Us - b[:, ix])[..., None])[..., 0]
@@ -335,7 +345,7 @@ class _Balance:
             return jax.jvp(parts, (q, qd), (dq, dv))[1]
 
         Jg, JW = jax.vmap(column)(jnp.eye(2 * n))  # (2n, N, n), (2n, N, 6)
-        A = affine_split(mech, q, qd)[0]
+        A = _split_samples(mech, q, qd)[0]
 
         def apply(t):
             td, tdd = spectral_derivatives(t, self.h)
@@ -387,10 +397,27 @@ class _Balance:
         return jnp.tile(self.centre[None], (self.N, 1))
 
 
+def no_preconditioner(n: int, n_others: int):
+    """The "none yet" preconditioner (NaN-filled, the shapes of :meth:`_Balance.preconditioner`
+    for ``n`` joints and ``n_others`` non-input components): :func:`periodic_states` then takes
+    it at the warm start. A fixed shape, so passing it or a real one never recompiles."""
+    return (jnp.full((n, n), jnp.nan), jnp.full((n, n), jnp.nan), jnp.full((n_others, n), jnp.nan))
+
+
+def _initial_preconditioner(B, mech, q0, pre0):
+    """``pre0`` when it is a real one (finite), else the preconditioner at ``q0`` (only the
+    branch taken runs, except under ``vmap`` where both do)."""
+    if pre0 is None:
+        return B.preconditioner(mech, q0)
+    given = jnp.all(jnp.isfinite(pre0[0]))
+    return jax.lax.cond(given, lambda: tuple(pre0), lambda: B.preconditioner(mech, q0))
+
+
 @partial(jax.jit, static_argnames=("idx", "use_wrench", "max_iter"))
-def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, tol):
+def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, tol, pre0=None):
     """Iterate the frozen-coefficient harmonic balance to convergence (``while_loop``); returns
-    ``(q, iterations, last step, preconditioner)``."""
+    ``(q, iterations, last step, preconditioner)``. ``pre0``: a preconditioner to start with
+    (:func:`_initial_preconditioner`)."""
     B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
 
     def body(state):
@@ -402,7 +429,8 @@ def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_it
         _, it, step, _ = state
         return (it < max_iter) & (step > tol)
 
-    return jax.lax.while_loop(cond, body, (q0, 0, jnp.asarray(jnp.inf), B.preconditioner(mech, q0)))
+    pre = _initial_preconditioner(B, mech, q0, pre0)
+    return jax.lax.while_loop(cond, body, (q0, 0, jnp.asarray(jnp.inf), pre))
 
 
 #: The differentiable path's first stage stops at this step (scaled), then re-takes the
@@ -410,7 +438,7 @@ def _periodic_core(mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_it
 POLISH_FROM = 1e-6
 
 
-def _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
+def _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0, pre0):
     """The differentiable path's primal, in two stages: converge to :data:`POLISH_FROM` with the
     preconditioner taken at the warm start, then to ``tol`` with it re-taken there. The mean
     (k = 0) gauge rows are a weighted least-squares compromise whose weights come from the
@@ -420,7 +448,7 @@ def _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
     both stages, last step, preconditioner)``."""
     idx, use_wrench, max_iter, tol, _ = cfg
     q, it1, _, _ = _periodic_core(
-        mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, max(tol, POLISH_FROM)
+        mech, q0, Us, h, W_ref_mean, W_scale, idx, use_wrench, max_iter, max(tol, POLISH_FROM), pre0
     )
     B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
     pre = B.preconditioner(mech, q)
@@ -437,12 +465,13 @@ def _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, q0):
+def _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, q0, pre0):
     """The periodic solve as a function of its data (:func:`_polished`), with the derivative
     of the fixed point (:func:`_implicit_solve_jvp`) instead of that of the iterations. ``cfg``
-    is ``(idx, use_wrench, max_iter, tol, terms)``; returns ``(q, iterations, step)``."""
-    q, it, step, _ = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0)
-    return q, it.astype(jnp.float64), step
+    is ``(idx, use_wrench, max_iter, tol, terms)``; returns ``(q, iterations, step, pre)``,
+    ``pre`` the preconditioner the solve ended with (a warm start for the next solve)."""
+    q, it, step, pre = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0, pre0)
+    return q, it.astype(jnp.float64), step, pre
 
 
 @_implicit_solve.defjvp
@@ -460,9 +489,9 @@ def _implicit_solve_jvp(cfg, primals, tangents):
     for a handful of parameters (the design optimisation).
     """
     idx, use_wrench, _, _, terms = cfg
-    mech, Us, h, W_ref_mean, W_scale, q0 = primals
-    dmech, dUs, dh, dWm, dWs, _ = tangents
-    q, it, step, pre = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0)
+    mech, Us, h, W_ref_mean, W_scale, q0, pre0 = primals
+    dmech, dUs, dh, dWm, dWs, _, _ = tangents
+    q, it, step, pre = _polished(cfg, mech, Us, h, W_ref_mean, W_scale, q0, pre0)
 
     def update_at(x, mech, Us, h, W_ref_mean, W_scale):
         B = _Balance(mech, Us, h, idx, W_ref_mean, W_scale, use_wrench)
@@ -479,7 +508,8 @@ def _implicit_solve_jvp(cfg, primals, tangents):
 
     dq = jax.lax.fori_loop(0, terms, lambda _, t: t + f_x(t) + f_p, jnp.zeros_like(f_p))
     it = it.astype(jnp.float64)
-    return (q, it, step), (dq, jnp.zeros_like(it), jnp.zeros_like(step))
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, (it, step, pre))
+    return (q, it, step, pre), (dq, *zeros)
 
 
 def periodic_states(
@@ -495,6 +525,7 @@ def periodic_states(
     tol: float = 1e-12,
     differentiable: bool = False,
     unroll: int = 6,
+    preconditioner=None,
 ):
     """JAX-level periodic solve (jit/vmap/grad friendly): ``(q, q̇, q̈ (N, n), info)``.
 
@@ -512,6 +543,11 @@ def periodic_states(
     ``dq/dp = −J⁻¹ ∂ρ/∂p`` on the converged ``q`` (error ∝ rate^unroll, the contraction rate of
     the iteration, ~0.1 for the RPPP); the primal iterations are not differentiated. The warm
     start ``q0`` gets no derivative (the solution does not depend on it).
+
+    ``preconditioner``: the one to start from (``info["preconditioner"]`` of a previous solve
+    near this one, or :func:`no_preconditioner` for "take it at ``q0``"): saves computing it,
+    the largest fixed cost of a warm-started solve. The differentiable path re-takes it at its
+    first stage's result anyway, so it only decides that stage's rate, not the answer.
     """
     if W_ref_mean is None:
         W_ref_mean = jnp.zeros(6)
@@ -523,10 +559,11 @@ def periodic_states(
         q0 = _Balance(sg(mech), sg(Us), h, idx, W_ref_mean, W_scale, use_wrench).initial()
     if differentiable:
         cfg = (tuple(idx), use_wrench, max_iter, float(tol), int(unroll))
-        q, it, step = _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, sg(q0))
+        pre0 = None if preconditioner is None else jax.tree_util.tree_map(sg, preconditioner)
+        q, it, step, pre = _implicit_solve(cfg, mech, Us, h, W_ref_mean, W_scale, sg(q0), pre0)
         it = it.astype(jnp.int32)
     else:
-        q, it, step, _ = _periodic_core(
+        q, it, step, pre = _periodic_core(
             sg(mech),
             sg(q0),
             sg(Us),
@@ -537,9 +574,10 @@ def periodic_states(
             use_wrench=use_wrench,
             max_iter=max_iter,
             tol=tol,
+            pre0=None if preconditioner is None else jax.tree_util.tree_map(sg, preconditioner),
         )
     qd, qdd = spectral_derivatives(q, h)
-    info = dict(iterations=it, step=step)
+    info = dict(iterations=it, step=step, preconditioner=pre)
     return q, qd, qdd, info
 
 
