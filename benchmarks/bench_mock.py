@@ -22,6 +22,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -53,8 +54,13 @@ def trajectory(k: int, rate: float) -> list[float]:
 def in_process(ticks: int) -> dict:
     clock = SimClock()
     t_build = time.perf_counter()
-    rig = MockRig(clock=clock)  # the process's first rig: its start-up (and any compile)
+    rig = MockRig(clock=clock)  # the process's first rig: its start-up
     build_s = time.perf_counter() - t_build
+    # its compiled plant tick loads in the background (numba): time it, and measure with it
+    # (a baseline tree without it: nothing to wait for)
+    wait = getattr(rig.plant, "wait_compiled", None)
+    compiled = wait(timeout=300.0) if wait is not None else False
+    kernel_s = time.perf_counter() - t_build
     act = ActuatorBus(rig.host_can_bus(), clock=clock)
     lc = LoadCell(rig.load_cell_url, threaded=False, clock=clock)
     act.configure()
@@ -115,6 +121,8 @@ def in_process(ticks: int) -> dict:
         "rig_cycle_cpu_us_mean": rig_cpu * 1e6,
         "cycle_breakdown_cpu_us": split,
         "first_rig_construct_s": build_s,
+        "plant_compiled": compiled,
+        "plant_compiled_after_s": kernel_s,
         "load_average": os.getloadavg(),
     }
 
@@ -173,6 +181,83 @@ def compare(baseline: Path, ticks: int, rounds: int) -> dict:
         "speedup": {k: med["baseline"][k] / med["this"][k] for k in keys},
         "load_average_end": os.getloadavg(),
         "runs": runs,
+    }
+
+
+_KERNEL_PROBE = """
+import json, time
+t0 = time.perf_counter()
+import numba  # noqa: F401
+t1 = time.perf_counter()
+import numpy as np
+from firmware_iface.mock import physics, rppp_kernel, rppp_step
+from firmware_iface.mock.truth import default_truth
+truth, servo = default_truth(), physics.ServoConfig()
+py = rppp_step.RpppStep(truth.mechanism, 1e-3, 4, 2 * np.pi * np.asarray(servo.bandwidth_hz),
+    servo.damping, servo.force_limit, truth.viscous, truth.coulomb, physics.COULOMB_VELOCITY)
+t2 = time.perf_counter()
+nb = rppp_kernel.CompiledRpppStep(py)  # compiles, or loads the cached machine code
+t3 = time.perf_counter()
+x, out = np.zeros(20), np.zeros(22)
+x[16:20] = 1.0
+n = 20000
+t4 = time.perf_counter()
+for _ in range(n):
+    rppp_kernel.tick(nb.P, x, out)
+t5 = time.perf_counter()
+args = ([0.01, 0.02, 0.0, -0.01], [0.3, -0.2, 0.1, 0.05], [0.02] * 4, [0.0] * 4, [1] * 4)
+for _ in range(n):
+    nb.step(*args)
+t6 = time.perf_counter()
+for _ in range(n):
+    py.step(*args)
+t7 = time.perf_counter()
+print(json.dumps({"numba_import_s": t1 - t0, "first_call_s": t3 - t2,
+    "tick_call_us": (t5 - t4) / n * 1e6, "step_wrapper_us": (t6 - t5) / n * 1e6,
+    "python_float_step_us": (t7 - t6) / n * 1e6}))
+"""
+
+
+def plant_kernel() -> dict:
+    """The compiled plant tick in a fresh process: importing numba, the first call (loading
+    the cached machine code), one call alone, through ``CompiledRpppStep.step``, and the
+    Python-float ``RpppStep.step`` it replaces; ``cold_first_call_s``: the first call of a
+    process with an empty numba cache (``NUMBA_CACHE_DIR`` a new folder), as after an install."""
+
+    def probe(env: dict) -> dict:
+        cmd = [sys.executable, "-c", _KERNEL_PROBE]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    with tempfile.TemporaryDirectory(prefix="tb-numba-") as empty:
+        cold = probe({**os.environ, "NUMBA_CACHE_DIR": empty})
+    warm = probe(dict(os.environ))
+    return {**warm, "cold_first_call_s": cold["first_call_s"], "load_average": os.getloadavg()}
+
+
+def scheduler_stalls(seconds: float, rate: float = 1000.0) -> dict:
+    """What the machine alone does to a real-time process: an empty loop sleeping in the OS to
+    absolute ``1/rate`` deadlines (as the mock-rig process does), lateness of each wake-up.
+    A stall over 5 ms is what the rig's strict thresholds stop a session on, whatever the code
+    of the loop; this run gives that floor at the load of the moment."""
+    period = 1.0 / rate
+    n = int(seconds * rate)
+    late = np.empty(n)
+    t0 = time.monotonic()
+    for k in range(n):
+        deadline = t0 + k * period
+        left = deadline - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        late[k] = time.monotonic() - deadline
+    return {
+        "seconds": seconds,
+        "rate_hz": rate,
+        "late_over_1_period": int(np.sum(late > period)),
+        "late_over_5ms": int(np.sum(late > 5e-3)),
+        "late_p99_us": float(np.percentile(late, 99) * 1e6),
+        "late_max_ms": float(late.max() * 1e3),
+        "load_average": os.getloadavg(),
     }
 
 
@@ -288,12 +373,30 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="alternating runs each for --baseline")
     ap.add_argument("--in-process-json", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--skip-cross-process", action="store_true", help="in-process figures only")
+    ap.add_argument(
+        "--stall-probe",
+        type=float,
+        default=10.0,
+        help="s of an empty 1 kHz sleep loop before the cross-process part (0: none)",
+    )
     args = ap.parse_args()
     if args.in_process_json:  # one in-process run for compare(): its JSON on stdout
         print(json.dumps(in_process(args.ticks)))
         return
 
-    out = {"machine": platform.platform(), "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    out = {
+        "machine": platform.platform(),
+        "cpus": os.cpu_count(),
+        "commit": commit(),
+        "load_average": os.getloadavg(),
+    }
+    k = out["plant_kernel"] = plant_kernel()
+    print(
+        f"plant tick (fresh process): numba import {k['numba_import_s']:.2f} s, first call "
+        f"{k['first_call_s']:.2f} s (empty cache: {k['cold_first_call_s']:.2f} s), a call "
+        f"{k['tick_call_us']:.1f} µs, through step() "
+        f"{k['step_wrapper_us']:.1f} µs, the Python-float step {k['python_float_step_us']:.1f} µs"
+    )
     print("in-process (SimClock lockstep, ActuatorBus + LoadCell + MockRig):")
     ip = in_process(args.ticks)
     out["in_process"] = ip
@@ -322,6 +425,13 @@ def main() -> None:
         _write(out)
         return
 
+    if args.stall_probe > 0:
+        st = out["scheduler_stalls"] = scheduler_stalls(args.stall_probe)
+        print(
+            f"empty 1 kHz OS-sleep loop, {args.stall_probe:g} s (the machine's floor): "
+            f"{st['late_over_1_period']} wake-ups > 1 ms late, {st['late_over_5ms']} > 5 ms, "
+            f"max {st['late_max_ms']:.1f} ms, load {st['load_average'][0]:.1f}"
+        )
     print("cross-process (torso-bench mock-rig --can slcan --serial pty, real time):")
     proc, info = start_rig_process()
     rows = []

@@ -2,8 +2,9 @@
 
 One :class:`MockRig` is the whole rig as the host sees it through bytes: the CAN engineer's
 :class:`~firmware_iface.firmware.Firmware` behind a simulated CAN wire (bit times, arbitration,
-bounded queues) and a USB-CAN adapter (python-can ``virtual`` in-process, slcan on a pty, or any
-python-can interface), and the Bota load cell on a serial link (in-process pipe or pty).
+bounded queues) and a USB-CAN adapter (in-process the rig's own channel,
+:mod:`firmware_iface.mock.channel`, reached as python-can ``interface="torso_mock"``; slcan on a
+pty; or any python-can interface), and the Bota load cell on a serial link (in-process pipe or pty).
 
 Time: ``advance_to(t)`` runs the rig to ``t``: frames the host sent since the previous call are
 put on the wire at the previous time, then every firmware cycle ``k·dt ≤ t`` runs in order —
@@ -12,7 +13,8 @@ firmware tick (watchdog, feedback frames, status), sample and send the load cell
 servos and the mechanism by ``dt`` with the firmware's drive commands. With a
 :class:`~firmware_iface.clock.SimClock` the rig registers itself and the host's
 ``clock.sleep_until`` drives it; with the wall clock, :meth:`MockRig.start` runs it in a thread
-(or ``torso-bench mock-rig`` in its own process, :meth:`MockRig.run_realtime`).
+(or ``torso-bench mock-rig`` in its own process, :meth:`MockRig.run_realtime`, event-driven:
+each cycle and each frame landing on the simulated wire).
 """
 
 from __future__ import annotations
@@ -34,10 +36,11 @@ from firmware_iface.busload import frame_time
 from firmware_iface.canbus import open_bus
 from firmware_iface.clock import SimClock, WallClock
 from firmware_iface.drives import DriveSettings, profile, resolve
-from firmware_iface.firmware import DriveMode, FirmwareConfig, Measured
+from firmware_iface.firmware import DriveMode, FirmwareConfig
 from firmware_iface.loadcell import FULL_SCALE, encode_frame
 from firmware_iface.mock import adapter
-from firmware_iface.mock.adapter import CopyMessage, MockAdapter
+from firmware_iface.mock.adapter import MockAdapter
+from firmware_iface.mock.channel import RigChannel
 from firmware_iface.mock.faults import Faults
 from firmware_iface.mock.netft import MockNetFT
 from firmware_iface.mock.physics import LoadCellModel, Plant, ServoConfig
@@ -63,8 +66,28 @@ def _load_truth(truth):
     return RigModel.load(Path(truth))
 
 
+class _ChannelPort:
+    """Rig side of the in-process channel (:mod:`firmware_iface.mock.channel`): what the host
+    adapters sent, and the rig's frames handed to every host, stamped with the rig's time
+    (simulated, or ``time.time()`` in real time, as a USB adapter stamps its receptions)."""
+
+    def __init__(self, link: RigChannel, stamp_sim: bool) -> None:
+        self.link = link
+        self.stamp_sim = stamp_sim
+        self.poll = link.rig_receive
+
+    def send(self, msg: can.Message, t: float) -> None:
+        self.link.from_rig(msg, t if self.stamp_sim else time.time())
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.link.close()
+
+
 class _BusPort:
-    """Rig side of a python-can bus (virtual in-process, or any interface the rig opens)."""
+    """Rig side of a python-can bus the rig opens itself (any interface and channel)."""
 
     def __init__(self, bus: can.BusABC, stamp_sim: bool) -> None:
         self.bus = bus
@@ -77,7 +100,7 @@ class _BusPort:
         return out
 
     def send(self, msg: can.Message, t: float) -> None:
-        m = CopyMessage(
+        m = can.Message(
             arbitration_id=msg.arbitration_id,
             data=msg.data,
             dlc=msg.dlc,
@@ -299,9 +322,8 @@ class MockRig:
         slcan pty, or any python-can interface the rig opens itself; sets ``can_channel``."""
         if can == "virtual":
             self.can_channel = channel or f"torso-mock-{next(_ids)}"
-            port = _BusPort(
-                can_module_bus("virtual", self.can_channel, preserve_timestamps=True), self._sim
-            )
+            self.can_link = RigChannel(self.can_channel)  # the host adapters' side: adapter.py
+            port = _ChannelPort(self.can_link, self._sim)
             adapter.register(self.can_channel, self)  # reachable as interface="torso_mock"
             return port
         if can == "slcan":
@@ -435,10 +457,12 @@ class MockRig:
         wire.bus_off = self.faults.bus_off
         if isinstance(self._port, _SlcanPort):
             self._port.adapter.bus_off = self.faults.bus_off
+        sent = wire.stats.sent
         while True:
             done = wire.advance(until)
             if not done:
                 return
+            queued = sent[0] + sent[1]
             for td, dest, msg in done:
                 if dest == HOST:
                     self._port.send(msg, td)
@@ -452,6 +476,8 @@ class MockRig:
                     continue
                 for m in self.firmware.on_frame(msg, td):
                     self._submit(m, td)
+            if sent[0] + sent[1] == queued:
+                return  # nothing new on the wire: a second advance(until) would find nothing
 
     def _load_cell(self, t: float) -> None:
         netft = self._netft
@@ -499,7 +525,7 @@ class MockRig:
     def _cycle(self, tk: float) -> None:
         self._deliver(tk)
         plant = self.plant
-        for m in self.firmware.tick(tk, Measured(*plant.measured())):
+        for m in self.firmware.tick(tk, plant.measured()):  # (positions, velocities, forces)
             self._submit(m, tk)
         self._load_cell(tk)
         target, vff, on = [], [], []
@@ -544,12 +570,23 @@ class MockRig:
     ) -> None:
         """Run against the wall clock until ``duration`` s pass or ``stop`` is set.
 
-        The loop sleeps to each cycle's absolute deadline. A cycle that starts more than one
-        period late is counted in ``counters['late_cycles']`` and caught up. If the process was
-        stalled for more than ``max_lag`` (an overloaded computer), simulated time is paused for
-        the excess instead (``counters['slipped_s']``): catching up would replay a silent bus to
-        the firmware and trip its watchdog for a stall of the *simulation*, not of the host.
-        Rig time is then wall time minus the accumulated slip.
+        Event-driven: the loop sleeps to the earlier of the next cycle's absolute deadline and
+        the next event on the simulated wire (a frame's last bit landing, :meth:`Wire.next_event
+        <firmware_iface.mock.wire.Wire.next_event>`), then runs the rig to now
+        (:meth:`advance_to`, which also takes the host's frames). So a frame reaches the host
+        when its last bit is on the wire, not at the next 1 ms cycle: before, a setpoint's echo
+        in the feedback (SP_SEQ) came back up to two periods later and a 1 kHz session stopped
+        on ``setpoints_lost`` (docs/mock_rig.md). It does not wake on the host's bytes: on 2
+        cores a wake-up per host write can only add preemption of the host (tried; the
+        profiles are in docs/mock_rig.md), and the wire events alone bring a setpoint's echo
+        within one period.
+
+        A cycle that starts more than one period late is counted in ``counters['late_cycles']``
+        and caught up. If the process was stalled for more than ``max_lag`` (an overloaded
+        computer), simulated time is paused for the excess instead (``counters['slipped_s']``):
+        catching up would replay a silent bus to the firmware and trip its watchdog for a stall
+        of the *simulation*, not of the host. Rig time is then wall time minus the accumulated
+        slip. ``on_cycle(rig)`` runs after each wake-up that ran a firmware cycle.
         """
         if self._registered:
             raise RuntimeError(
@@ -562,6 +599,7 @@ class MockRig:
         start = clock.now()
         slip = 0.0
         self.counters.setdefault("slipped_s", 0.0)
+        self.counters.setdefault("wakeups", 0)
         with self._lock:
             self.t0 = self.t = self._next = start
             self._cycles = 0
@@ -576,18 +614,22 @@ class MockRig:
         try:
             while not stop.is_set():
                 deadline = self._next + slip
-                if duration is not None and deadline - start > duration:
+                wake = min(deadline, self.wire.next_event() + slip)
+                if duration is not None and wake - start > duration:
                     break
-                clock.sleep_until(deadline)
+                clock.sleep_until(wake)
                 now = clock.now()
+                self.counters["wakeups"] += 1
                 lag = now - deadline
-                if lag > self.dt:
-                    self.counters["late_cycles"] += 1
-                if lag > max_lag:
-                    slip += lag - self.dt
-                    self.counters["slipped_s"] += lag - self.dt
+                if lag >= 0.0:  # a firmware cycle is due
+                    if lag > self.dt:
+                        self.counters["late_cycles"] += 1
+                    if lag > max_lag:
+                        slip += lag - self.dt
+                        self.counters["slipped_s"] += lag - self.dt
+                cycles = self._cycles
                 self.advance_to(now - slip)
-                if on_cycle is not None:
+                if on_cycle is not None and self._cycles != cycles:
                     on_cycle(self)
         finally:
             if own_process:
