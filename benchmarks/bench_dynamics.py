@@ -252,13 +252,9 @@ def mujoco_model(mech: dj.Mechanism):
     moving bodies (the mannequin's intermediate joint bodies are massless) set far below ours."""
     import mujoco
 
-    tag = f'<robot name="{mech.name}">'
-    urdf = dj.to_urdf(mech).replace(
-        tag,
-        tag + '<mujoco><compiler boundmass="1e-9" boundinertia="1e-12" fusestatic="false" '
-        'discardvisual="true"/></mujoco>',
-        1,
-    )
+    # the export's own <mujoco> block keeps every mass as written (boundmass="0"); lift the floors
+    urdf = dj.to_urdf(mech).replace('boundmass="0"', 'boundmass="1e-9"', 1)
+    urdf = urdf.replace('boundinertia="0"', 'boundinertia="1e-12"', 1)
     m = mujoco.MjModel.from_xml_string(urdf)
     m.opt.gravity[:] = (0.0, -9.81, 0.0)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)

@@ -121,16 +121,33 @@ def test_gradient_through_blocks(mech):
     assert float(t) == pytest.approx(float(jnp.vdot(g, d)), rel=1e-10)
 
 
-def test_gradient_wrt_mechanism_leaves_through_blocks(mech):
+# ~35 s of compilation (reverse mode through the fused kernel wrt every leaf); the design
+# tests (tests/calibration/test_synthesis_design.py) check the same derivatives through the
+# objective against finite differences in the default suite.
+@pytest.mark.slow
+def test_gradient_wrt_mechanism_leaves(mech):
+    """Reverse mode wrt every leaf of the mechanism (lengths, axes, inertia) equals central
+    differences along a random direction of all leaves (step 1e-6: truncation ~1e-12 and
+    round-off ~1e-16·|loss|/1e-6, far below the 1e-6 relative asked)."""
     q, qd, qdd = (jnp.asarray(x) for x in _inputs(mech, (T,), seed=5))
 
     def loss(m):
         return jnp.sum(dj.base_wrench(m, q, qd, qdd) ** 2)
 
     g = jax.grad(loss)(mech)
-    g_whole = jax.grad(lambda m: jnp.sum(_whole("wrench", m, (q, qd, qdd)) ** 2))(mech)
-    for a, b in zip(jax.tree_util.tree_leaves(g), jax.tree_util.tree_leaves(g_whole), strict=True):
-        _close(a, b)
+    leaves, tree = jax.tree_util.tree_flatten(mech)
+    rng = np.random.default_rng(6)
+    d = [jnp.asarray(rng.normal(size=np.shape(x))) for x in leaves]
+
+    def moved(h):
+        return jax.tree_util.tree_unflatten(
+            tree, [x + h * dx for x, dx in zip(leaves, d, strict=True)]
+        )
+
+    h = 1e-6
+    fd = (loss(moved(h)) - loss(moved(-h))) / (2 * h)
+    gd = sum(float(jnp.vdot(a, b)) for a, b in zip(jax.tree_util.tree_leaves(g), d, strict=True))
+    assert gd == pytest.approx(float(fd), rel=1e-6)
 
 
 @pytest.mark.parametrize("output", ["wrench", "joint"])
