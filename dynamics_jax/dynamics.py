@@ -20,9 +20,11 @@ the same code, which is exact for linear maps (the regressor's columns are in cl
 
 Every public function takes ``q, qd, qdd`` of shape ``(..., n_dof)`` and broadcasts over the
 leading axes (time first), returning ``(..., 6)`` wrenches, ``(..., n_dof)`` joint forces, etc.
-The ``_*_single`` kernels work in the time-minor layout of :mod:`dynamics_jax.kinematics`
-(``q (n, *B)`` → ``W (6, *B)``); with ``B`` empty they evaluate one sample, which is how the GSE
-integrator calls them.
+The ``_*_single`` kernels take time-first ``q (*B, n)`` and return ``(*B, ...)``; with ``B``
+empty they evaluate one sample, which is how the GSE integrator calls them. The wrench, joint
+forces and momentum are fused loops on components (:func:`dynamics_jax.kinematics.frames`); the
+regressors run on the level-wise arrays (:func:`dynamics_jax.kinematics.body_states`, time-minor
+inside); docs/dynamics.md, "Kernel layout", says why.
 """
 
 from __future__ import annotations
@@ -295,10 +297,10 @@ _KERNELS = {
 
 
 #: Kernels that run block by block (:func:`_blocked`) on long batches: the regressors, whose
-#: stored frames (``kinematics.stored``, 21 numbers per body and sample) and hundreds of output
-#: columns are written to memory; a block of :data:`BLOCK` samples keeps them in the core's L2
-#: cache. The other kernels are one fused loop that keeps everything in registers: their cost
-#: per sample is flat without blocks (docs/dynamics.md, "Kernel layout").
+#: level-wise body states (``kinematics.body_states``) and hundreds of output columns are
+#: written to memory; a block of :data:`BLOCK` samples keeps them in the core's L2 cache. The
+#: other kernels are one fused loop that keeps everything in registers: their cost per sample is
+#: flat without blocks (docs/dynamics.md, "Kernel layout").
 BLOCKED = frozenset({"regressor_wrench", "regressor_joint"})
 BLOCK = 1024
 
