@@ -2,30 +2,28 @@
 
 :func:`dynamics_jax.base_wrench` takes the mechanism as a pytree argument, so each call of a
 jitted one-sample evaluation flattens it (8 leaves), checks every argument against the
-compiled signature and converts it (``_call``'s ``jnp.asarray``), then runs a program that reads
-the mechanism's numbers from memory. The rest is the compiled program itself: 38 XLA thunks for
-the RPPP, 80 for the 13-joint tree, ~1 µs each (docs/dynamics.md, "Single-sample call", with
-the figures of ``benchmarks/bench_dynamics.py --single-only``).
+compiled signature and converts it (``_call``'s ``jnp.asarray``), then runs a program that
+reads the mechanism's numbers from memory one by one (a small XLA thunk each).
 
 :class:`SingleSample` removes the per-call part: the mechanism's parameters (and the base
-motion, if any) are closed over as compile-time constants, so XLA folds them into the code
-(fewer flops in XLA's cost analysis), and the program is
-lowered and compiled once, at construction (``jax.jit(f).lower(spec).compile()``), for
-``q, qd, qdd`` of shape ``(n_dof,)`` float64. A call hands the three arrays to the executable
-and nothing else. The numbers are those of :func:`~dynamics_jax.base_wrench` (same kernels,
+motion, if any) are closed over as compile-time constants, so they fold into the fused kernel
+(docs/dynamics.md, "Kernel layout"): the program is ONE fused loop of 461 flops (RPPP wrench)
+to ~3,000 (13-joint joint forces), lowered and compiled once, at construction
+(``jax.jit(f).lower(spec).compile()``), for ``q, qd, qdd`` of shape ``(n_dof,)`` float64. A call
+hands the three arrays to the executable and nothing else. The numbers are those of
+:func:`~dynamics_jax.base_wrench` (same kernels,
 ``tests/dynamics_jax/test_dynamics_single_sample.py``: to 1e-12).
 
 It is for loops that need one sample at a time (a controller tick, a per-cycle prediction);
-batches should keep using :func:`~dynamics_jax.base_wrench`, which is blocked and vectorised.
-A new mechanism (or new masses) needs a new :class:`SingleSample` (a compilation: 1.9-4.5 s
-in the benchmark on the loaded 2-core machine);
-that is the price of the constants.
+batches should keep using :func:`~dynamics_jax.base_wrench`. A new mechanism (or new masses)
+needs a new :class:`SingleSample` (a compilation: 0.35 s for the RPPP, 1.0 s for the 13-joint
+tree in ``benchmarks/bench_dynamics.py --single-only`` on a quiet 2-core machine); that is the
+price of the constants.
 
 JAX's default *asynchronous* CPU dispatch runs a program inline only when XLA's cost analysis
-counts fewer than 1,000 flops (PjRt CPU client, ``cheap_computation_``); these programs count
-thousands, so they go through a worker thread (tens of µs more) whatever the wrapper does.
-The real-time entry points therefore run JAX with synchronous dispatch
-(:mod:`bench.jax_dispatch`).
+counts fewer than 1,000 flops (PjRt CPU client, ``cheap_computation_``); the RPPP's programs
+do, the 13-joint ones go through a worker thread (~10 µs more). The real-time entry points run
+JAX with synchronous dispatch anyway (:mod:`bench.jax_dispatch`).
 """
 
 from __future__ import annotations
