@@ -53,7 +53,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamics_jax.dynamics import (
-    BLOCK,
     FIXED_BASE,
     WRENCH_COMPONENTS,
     _wrench_single,
@@ -114,14 +113,10 @@ def _split_single(mech: Mechanism, q, qd, base=FIXED_BASE):
 
 
 def _split_samples(mech: Mechanism, q, qd):
-    """``(A (N, 6, n), b (N, 6))`` for ``q, q̇ (N, n)``. Up to one kernel block
-    (:data:`dynamics.BLOCK` samples) the batched kernel (time-minor inside): 2–3× cheaper than a
-    ``vmap`` of the single-sample split, bit-identical. Beyond, the ``vmap`` as before: the
-    blocked kernel pads to whole blocks (1200 → 2048 samples at 1 kHz) and showed no gain in
-    the 1 kHz solve's run or compile time (the session's start-up) within this machine's noise."""
-    if q.shape[0] <= BLOCK:
-        return affine_split(mech, q, qd)
-    return jax.vmap(lambda a, v: _split_single(mech, a, v))(q, qd)
+    """``(A (N, 6, n), b (N, 6))`` for ``q, q̇ (N, n)``: the batched split, one fused loop at
+    any ``N`` (docs/dynamics.md, "Kernel layout"); 2–3× cheaper than the ``vmap`` of the
+    single-sample split it replaced."""
+    return affine_split(mech, q, qd)
 
 
 def gse_acceleration(mech: Mechanism, q, qd, u, idx: tuple[int, ...]):
